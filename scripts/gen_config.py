@@ -11,13 +11,17 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bev_energy_model'))
 
-from bev_energy_model.nodes import cycle_player_node, model_node, pack_sim_node  # noqa: E402
+from bev_energy_model.nodes import (bag_player_node, cycle_player_node, ekf_node, model_node,  # noqa: E402
+                                    pack_sim_node, recorder_node)
 
 CONFIG = Path(__file__).resolve().parents[1] / 'bev_energy_model' / 'config'
 NODES = [
     ('model_node', 'energy_model', model_node.PARAMS, 'the backward energy model online'),
     ('cycle_player_node', 'cycle_player', cycle_player_node.PARAMS, 'publishes a drive cycle as DriveSample'),
     ('pack_sim_node', 'pack_sim', pack_sim_node.PARAMS, 'the truth pack and its sensors'),
+    ('ekf_node', 'soc_ekf', ekf_node.PARAMS, 'SOC EKF and remaining range'),
+    ('recorder_node', 'recorder', recorder_node.PARAMS, 'records topics to an MCAP bag'),
+    ('bag_player_node', 'bag_player', bag_player_node.PARAMS, 'plays an MCAP bag back'),
 ]
 
 

@@ -80,8 +80,8 @@ def test_window_vs_blended():
             for k in range(len(sim))]
     last = outs[-1]
     assert last.consumption_source == SOURCE_WINDOW
-    # the long-horizon average: distance-forgotten (40 km) energy over distance of the drive
-    wgt = np.exp(-(sim.distance_m[-1] - sim.distance_m[1:]) / 40000.0)
+    # the long-horizon average: distance-forgotten energy over distance of the drive
+    wgt = np.exp(-(sim.distance_m[-1] - sim.distance_m[1:]) / RangeConfig().forgetting_m)
     true_hist = np.sum(wgt * np.diff(e)) / (np.sum(wgt * np.diff(sim.distance_m)) / 1000.0)
     assert last.consumption_wh_per_km == pytest.approx(true_hist, rel=0.03)
     assert last.consumption_wh_per_km > 1.2 * c_ref

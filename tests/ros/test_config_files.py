@@ -11,7 +11,11 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 
 REPO = Path(__file__).resolve().parents[2]
 SHARE = Path(get_package_share_directory('bev_energy_model'))
-EXES = {'model_node': 'energy_model', 'cycle_player_node': 'cycle_player', 'pack_sim_node': 'pack_sim'}
+EXES = {'model_node': 'energy_model', 'cycle_player_node': 'cycle_player', 'pack_sim_node': 'pack_sim',
+        'ekf_node': 'soc_ekf', 'recorder_node': 'recorder', 'bag_player_node': 'bag_player'}
+CLASSES = {'model_node': 'ModelNode', 'cycle_player_node': 'CyclePlayerNode',
+           'pack_sim_node': 'PackSimNode', 'ekf_node': 'EkfNode', 'recorder_node': 'RecorderNode',
+           'bag_player_node': 'BagPlayerNode'}
 
 
 def test_config_files_are_generated_from_the_declarations():
@@ -21,7 +25,7 @@ def test_config_files_are_generated_from_the_declarations():
 
 
 @pytest.mark.parametrize('exe,node', EXES.items())
-def test_params_file_loads_into_the_node(ros_context, exe, node):
+def test_params_file_loads_into_the_node(ros_context, exe, node, tmp_path):
     import rclpy
     from rclpy.context import Context
     installed = SHARE / 'config' / f'{exe}.yaml'
@@ -36,17 +40,31 @@ def test_params_file_loads_into_the_node(ros_context, exe, node):
     mod = __import__(f'bev_energy_model.nodes.{exe}', fromlist=['PARAMS'])
     assert set(values) == {p.name for p in mod.PARAMS}
     # --params-file, as `ros2 run ... --ros-args --params-file` passes it
+    # (the recorder's output and the player's bag are run-specific: given on the command line
+    # after the file, as a user would; they override the file's value)
+    extra = {'recorder_node': {'output': str(tmp_path / 'bag')},
+             'bag_player_node': {'bag': str(_small_bag(tmp_path))}}.get(exe, {})
+    args = ['--ros-args', '--params-file', str(installed)]
+    for k, v in extra.items():
+        args += ['-p', f'{k}:={v}']
     ctx = Context()
-    rclpy.init(args=['--ros-args', '--params-file', str(installed)], context=ctx)
+    rclpy.init(args=args, context=ctx)
     try:
-        cls = {'model_node': 'ModelNode', 'cycle_player_node': 'CyclePlayerNode',
-               'pack_sim_node': 'PackSimNode'}[exe]
-        n = getattr(mod, cls)(node, context=ctx)
-        for key, value in values.items():
+        n = getattr(mod, CLASSES[exe])(node, context=ctx)
+        for key, value in {**values, **extra}.items():
             assert n.get_parameter(key).value == value, key
         n.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def _small_bag(tmp_path):
+    from bev_energy_model.bag.writer import BagWriter
+    from bev_msgs.msg import DriveSample
+    path = tmp_path / 'in_bag'
+    with BagWriter(path) as w:
+        w.write_msg('/drive_sample', DriveSample(), 1_000_000_000)
+    return path
 
 
 def test_launch_file_names_only_what_exists():

@@ -84,8 +84,12 @@ class RangeConfig:
     exclude_regen_limited: bool = True     # keep driving at SOC > vehicle.soc_max (regen limited by
     #                                        the BMS, so consumption is higher) out of the window
     # --- long-horizon consumption (see "Consumption" in the module doc) ----------------------
-    forgetting_m: float = 40000.0          # exponential forgetting distance of the history
-    #                                        average [m]; 0 = window only (the old estimator)
+    forgetting_m: float = 80000.0          # exponential forgetting distance of the history
+    #                                        average [m]; 0 = window only (the old estimator).
+    #                                        Abrupt changes restart the history (change_sigma),
+    #                                        so this only has to follow slow drift; a shorter one
+    #                                        lets a periodic pattern through (repeated UDDS, within
+    #                                        5 %: 40 km 89.6 %, 80 km 90.9 %, 150 km 91.4 %)
     change_sigma: float = 3.0              # |recent window - history| above this many sigma =
     #                                        a change of driving: history restarted at the change
     # --- energy basis (see "Remaining energy" in the module doc) ----------------------------

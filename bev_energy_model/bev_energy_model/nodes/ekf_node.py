@@ -110,6 +110,12 @@ PARAMS = [
           read_only=True),
     Param('range_window_m', _R.window_m, 'distance window of the recent consumption', 'm',
           lo=100.0, hi=1e6, read_only=True),
+    Param('range_forgetting_m', _R.forgetting_m, 'exponential forgetting distance of the '
+          'long-horizon consumption average; 0 = the recent window only', 'm', lo=0.0, hi=1e7,
+          read_only=True),
+    Param('range_change_sigma', _R.change_sigma, 'a recent window this many sigma away from the '
+          'history average is a change of driving (the history restarts there)', '1', lo=0.5,
+          hi=100.0, read_only=True),
     Param('reference_cycle', _R.reference_cycle, 'shipped cycle whose simulated consumption seeds '
           'the range', choices=('udds', 'hwfet', 'us06'), read_only=True),
     Param('range_confidence', _R.confidence, 'coverage the range bounds aim at', '1', lo=0.5,
@@ -152,6 +158,7 @@ class EkfNode(Node):
                 r_temperature_ref_c=p['r_temperature_ref_c'])
             self.range_config = RangeConfig(
                 min_soc=None if p['min_soc'] < 0 else p['min_soc'], window_m=p['range_window_m'],
+                forgetting_m=p['range_forgetting_m'], change_sigma=p['range_change_sigma'],
                 reference_cycle=p['reference_cycle'], confidence=p['range_confidence'])
         except (PresetError, ValueError) as exc:
             raise StartupError(str(exc)) from None

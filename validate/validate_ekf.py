@@ -84,7 +84,7 @@ def part_sim():
     print(f"  targets (RMSE<=1 pt, conv<=120 s, 3sigma>=95 %): {'all met' if ok_all else 'NOT all met'}")
 
 
-def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None):
+def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None, seed=3):
     ts, vs, t0 = [], [], 0.0
     for nm in names:
         c = resample(load_cycle(nm), 10.0)
@@ -93,7 +93,7 @@ def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None):
         t0 = ts[-1][-1] + 0.1
     t = np.concatenate(ts)
     sim = simulate(veh, t, np.concatenate(vs), soc0=soc0)
-    pk = run_pack(veh, truth(soc0, seed=3), sim.time_s, sim.battery_power_w)
+    pk = run_pack(veh, truth(soc0, seed=seed), sim.time_s, sim.battery_power_w)
     below = np.flatnonzero(pk["soc"] <= min_soc)
     if not below.size:
         raise RuntimeError("truth pack did not reach min SOC: add cycles")
@@ -112,6 +112,16 @@ def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None):
         rows.append((d[k], D - d[k], o.range_m, o.range_lower_m, o.range_upper_m,
                      o.consumption_wh_per_km, o.consumption_source, o.change_count))
     return np.array(rows), D, r, names
+
+
+def _range_scores(a, D, lo=0.1, hi=1.0):
+    """(fraction of the time within 5 % of the true remaining distance, fraction inside the
+    bounds) over lo..hi of the true range."""
+    true = a[:, 1]
+    rel = (a[:, 2] - true) / np.maximum(true, 1.0)
+    inb = (a[:, 3] <= true) & (true <= a[:, 4])
+    m = (a[:, 0] >= lo * D) & (a[:, 0] <= hi * D)
+    return float(np.mean(np.abs(rel[m]) <= 0.05)), float(np.mean(inb[m]))
 
 
 def _range_report(a, D, label, switch_m=None):
@@ -144,6 +154,15 @@ def part_range():
           f"estimate {r['capacity_ah'][-1]:.2f} Ah (truth {veh.capacity_ah * 0.95:.2f} Ah, apparent "
           f"with the +0.5 A bias slightly more)")
     _range_report(a, D, "UDDS")
+    # the same drive with other sensor-noise / bias realisations of the truth pack (seed 3 above)
+    rows = []
+    for seed in (1, 2, 4, 5):
+        a2, D2, _, _ = _range_run(veh, ["udds"] * 22, seed=seed)
+        rows.append(_range_scores(a2, D2) + _range_scores(a2, D2, 0.1, 0.9))
+    r = np.array(rows) * 100
+    print(f"  UDDS, truth-pack seeds 1, 2, 4, 5: within 5 % after first 10 % {r[:, 0].min():.1f}-"
+          f"{r[:, 0].max():.1f} % (10-90 %: {r[:, 2].min():.1f}-{r[:, 2].max():.1f} %); inside bounds "
+          f"{r[:, 1].min():.1f}-{r[:, 1].max():.1f} %")
     names = ["udds"] * 6 + ["us06"] * 20
     a, D, r, _ = _range_run(veh, names)
     sw = 6 * load_cycle("udds").distance_m

@@ -456,6 +456,72 @@ def report(variant: "Variant", trips: Sequence[TumTrip]) -> Dict[str, Dict[str, 
     return st
 
 
+def energy_split(variant: "Variant", trips: Sequence[TumTrip]) -> List[Dict[str, float]]:
+    """Where each trip's energy error comes from, using the logged motor torque as a second
+    measurement [Wh]:
+
+    * mech: integral of the motor shaft power, measured (logged torque x motor speed from the
+      logged speed) vs model (motor_mech_power_w), split into traction (> 0) and regen (< 0);
+      this side holds the road load, the grade, the mass and the driving;
+    * overhead: battery energy - HVAC - LV base load - net shaft energy, measured vs model, i.e.
+      motor/inverter/gearbox/battery losses plus any load the log does not show;
+    * heater request: share of the time 'Requested Heating Power' > 500 W in trips whose log
+      has no heater draw column (A03-A16), and the standstill excess V*I - HVAC - base load
+      [W] (what an unlogged load draws when the car stands; ~0 when nothing is missing).
+    """
+    out = []
+    for tr in trips:
+        veh = variant.for_trip(tr)
+        aux = tr.aux_power_w + variant.base_load_w
+        r = simulate(veh, tr.time_s, tr.speed_mps, grade_rad=tr.grade_rad, aux_power_w=aux,
+                     soc0=tr.soc_start(), battery_temperature_c=trip_battery_temperature_c(tr))
+        dt = np.gradient(tr.time_s)
+
+        def wh(x):
+            return float(np.sum(np.asarray(x) * dt) / 3600.0)
+
+        w = tr.speed_mps * veh.gear_ratio / veh.wheel_radius_m
+        pm = np.nan_to_num(tr.motor_torque_nm) * w
+        mm = np.asarray(r.motor_mech_power_w)
+        meas, model = measured_energy_wh(tr), wh(r.battery_power_w)
+        row = dict(name=tr.name, measured_wh=meas, model_wh=model,
+                   mech_traction_meas_wh=wh(np.clip(pm, 0, None)),
+                   mech_traction_model_wh=wh(np.clip(mm, 0, None)),
+                   mech_regen_meas_wh=wh(np.clip(pm, None, 0)),
+                   mech_regen_model_wh=wh(np.clip(mm, None, 0)))
+        row["overhead_meas_wh"] = meas - wh(aux) - wh(pm)
+        row["overhead_model_wh"] = model - wh(aux) - wh(mm)
+        req = tr.requested_heating_w
+        logged_heater = tr.layout not in ("A23",)   # 23-column A layout: no heater draw column
+        row["heater_request_share"] = (float(np.mean(np.nan_to_num(req) > 500.0))
+                                       if req is not None and not logged_heater else 0.0)
+        v = tr.speed_mps
+        still = np.convolve((v < 0.01).astype(float), np.ones(31) / 31.0, mode="same") > 0.999
+        exc = (tr.battery_power_w - aux)[still]
+        row["standstill_excess_w"] = float(np.nanmean(exc)) if exc.size > 50 else float("nan")
+        out.append(row)
+    return out
+
+
+def print_energy_split(variant: "Variant", trips: Sequence[TumTrip]) -> None:
+    print(f"energy split ({variant.label.split(':')[0]} parameter set): shaft energy from the logged motor torque vs model, "
+          "and the rest [Wh]")
+    hdr = (f"{'trip':<8} {'err %':>6} {'trac meas':>9} {'model':>6} {'d %':>6} {'regen meas':>10} "
+           f"{'model':>6} {'overhead meas':>13} {'model':>6} {'heat req':>8} {'still excess W':>14}")
+    print(hdr)
+    print("-" * len(hdr))
+    for r in energy_split(variant, trips):
+        d = 100.0 * (r["mech_traction_model_wh"] - r["mech_traction_meas_wh"]) / max(r["mech_traction_meas_wh"], 1.0)
+        print(f"{r['name']:<8} {100 * (r['model_wh'] - r['measured_wh']) / r['measured_wh']:+6.1f} "
+              f"{r['mech_traction_meas_wh']:9.0f} {r['mech_traction_model_wh']:6.0f} {d:+6.1f} "
+              f"{r['mech_regen_meas_wh']:10.0f} {r['mech_regen_model_wh']:6.0f} "
+              f"{r['overhead_meas_wh']:13.0f} {r['overhead_model_wh']:6.0f} "
+              f"{100 * r['heater_request_share']:7.0f}% {r['standstill_excess_w']:14.0f}")
+    print("  (a model traction error of either sign with a matching overhead = the road load differs "
+          "from trip to trip; a measured overhead above the model with a heater request = an "
+          "unlogged heater draw)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Validate the model on the TUM BMW i3 trips")
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA, help="tum_i3 directory")
@@ -484,6 +550,8 @@ def main(argv=None) -> int:
     report(as_written, trips)
     report(fitted, trips)
     if not args.no_diagnostics:
+        print_energy_split(fitted, trips)
+        print()
         print("cruise residual, (measured - model) power / speed [N], steady speed, |grade| < 1 %:")
         for v in (as_written, fitted):
             res = cruise_force_residuals(v, trips)

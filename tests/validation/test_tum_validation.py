@@ -137,3 +137,30 @@ def test_energy_targets_on_held_out_preset_as_written(results):
     st = vt.stats(_held_out(results["preset"], vt))
     assert st["energy_median_pct"] <= vt.TARGETS["energy_median_pct"], st
     assert st["energy_worst_pct"] <= vt.TARGETS["energy_worst_pct"], st
+
+
+def test_energy_error_is_on_the_road_load_side(results):
+    """Why the energy targets are missed, checked against a second measurement - the logged motor
+    torque: on every trip without a heater request the log cannot account for (and with a
+    consistent current log, i.e. not TripB02) the electrical overhead (battery energy - HVAC -
+    base load - shaft energy) of the model matches the measured one within 100 Wh, while the
+    model's shaft (traction) energy is off by -15 % .. +11 % from trip to trip - the road load,
+    grade or mass of the actual drive, which no global parameter can follow."""
+    vt = results["vt"]
+    rows = vt.energy_split(results["fitted_variant"], results["trips"])
+    trac = []
+    for r in rows:
+        assert np.isfinite(r["overhead_meas_wh"]) and np.isfinite(r["overhead_model_wh"]), r["name"]
+        if r["heater_request_share"] > 0.05 or r["name"] in vt.SOC_EXCLUDED:
+            continue
+        assert abs(r["overhead_model_wh"] - r["overhead_meas_wh"]) <= 100.0, r
+        trac.append((r["mech_traction_model_wh"] - r["mech_traction_meas_wh"]) / r["mech_traction_meas_wh"])
+    trac = np.array(trac)
+    assert len(trac) >= 14
+    assert trac.min() < -0.09 and trac.max() > 0.09      # the scatter the targets run into
+    # the unlogged heater shows: every trip with a heater request > 50 % of the time draws more
+    # than the model at standstill and overall
+    heated = [r for r in rows if r["heater_request_share"] > 0.5]
+    assert heated
+    for r in heated:
+        assert r["overhead_meas_wh"] - r["overhead_model_wh"] > 150.0, r

@@ -143,6 +143,8 @@ class TumTrip:
     ambient_temperature_c: np.ndarray
     battery_temperature_c: np.ndarray
     motor_torque_nm: np.ndarray = field(repr=False)
+    requested_heating_w: Optional[np.ndarray] = field(default=None, repr=False)  #: 'Requested
+    #: Heating Power [W]' (the HV heater's request, not its draw; NaN where empty), None if absent
     layout: str = ""  #: e.g. "A28", "A23", "B48"
     path: str = ""
 
@@ -494,6 +496,7 @@ def load_tum_trip(path: PathLike, **grade_kwargs) -> TumTrip:
         ambient_temperature_c=col("amb_temp"),
         battery_temperature_c=col("batt_temp"),
         motor_torque_nm=col("torque"),
+        requested_heating_w=col("heat_req") if "heat_req" in index else None,
         layout=layout,
         path=str(p),
     )

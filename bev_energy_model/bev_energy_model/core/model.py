@@ -332,13 +332,18 @@ class StreamingModel:
         return StepResult(*vals, *c)
 
 
+#: a step whose mean speed is at most this is standstill [m/s] (1 um/s: below it, a sub-normal
+#: speed would make motor torques = power / speed overflow; no road load is that small)
+MIN_MOVING_SPEED_MPS = 1e-6
+
+
 def _scalar_step(P: _Prep, v0, v1, dt, th, aux, soc_prev, vrc, q, t, dist, soc0, preg=None):
     """One step in plain floats.  Returns (row values in SIM_FIELDS order, soc, vrc, q, dist)."""
     lim = 0
     if preg is None:
         preg = P.Preg
     vm = 0.5 * (v0 + v1)
-    if dt > 0.0 and vm > 0.0:
+    if dt > 0.0 and vm > MIN_MOVING_SPEED_MPS:
         moving = True
         v2 = (v0 * v0 + v0 * v1 + v1 * v1) / 3.0
         a = (v1 - v0) / dt
@@ -753,7 +758,7 @@ def _simulate_v(P: _Prep, t, v, dt, th, aux_req, s0, preg=None) -> Optional[SimR
     v0[0] = v[0]
     v0[1:] = v[:-1]
     vm = 0.5 * (v0 + v)
-    moving = vm > 0.0
+    moving = vm > MIN_MOVING_SPEED_MPS
     moving[0] = False
     dts = dt.copy()
     dts[0] = 1.0

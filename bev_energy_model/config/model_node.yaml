@@ -5,7 +5,7 @@
 
 energy_model:
   ros__parameters:
-    # vehicle preset name (bmw_i3_2014, bmw_i3_2014_epa) or YAML path; a change reloads the vehicle and resets the model. Can be changed at run time.
+    # vehicle preset name (bmw_i3_2014, bmw_i3_2014_epa, tum_i3_battery_identified) or YAML path; a change reloads the vehicle and resets the model. Can be changed at run time.
     vehicle: bmw_i3_2014
     # initial model SOC, applied at start and reset; -1 = the preset's soc_initial [1] (range -1.0 .. 1.0). Can be changed at run time.
     soc0: -1.0

@@ -1,8 +1,10 @@
 """The bev-energy chain as separate processes, for a stock ROS 2 Jazzy install:
 
-    ros2 launch bev_energy_model pipeline.launch.py cycle:=udds vehicle:=bmw_i3_2014 max_speed:=true
+    ros2 launch bev_energy_model pipeline.launch.py cycle:=udds vehicle:=bmw_i3_2014 max_speed:=true \
+        record:=bags/run1
 
-cycle_player_node -> model_node -> pack_sim_node, each with its documented parameter file from
+cycle_player_node -> model_node -> pack_sim_node -> ekf_node (SOC, range), and recorder_node when
+``record`` names a bag folder; each with its documented parameter file from
 share/bev_energy_model/config/ and the launch arguments on top.  (Without launch, the same chain
 runs in one process: ``ros2 run bev_energy_model pipeline`` or ``bev run``.)
 """
@@ -11,7 +13,8 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 PACKAGE = 'bev_energy_model'
@@ -23,19 +26,30 @@ def generate_launch_description():
     vehicle = LaunchConfiguration('vehicle')
     max_speed = LaunchConfiguration('max_speed')
     use_sim_time = LaunchConfiguration('use_sim_time')
+    record = LaunchConfiguration('record')
     return LaunchDescription([
         DeclareLaunchArgument('cycle', default_value='udds', description='cycle name or CSV path'),
         DeclareLaunchArgument('vehicle', default_value='bmw_i3_2014', description='vehicle preset or YAML path'),
         DeclareLaunchArgument('max_speed', default_value='false', description='play as fast as consumers keep up'),
         DeclareLaunchArgument('use_sim_time', default_value='false', description='run the chain on /clock'),
+        DeclareLaunchArgument('record', default_value='', description="bag folder to record every "
+                              "topic to; '' = no recorder"),
         Node(package=PACKAGE, executable='model_node', name='energy_model',
              parameters=[os.path.join(config, 'model_node.yaml'),
                          {'vehicle': vehicle, 'use_sim_time': use_sim_time}]),
         Node(package=PACKAGE, executable='pack_sim_node', name='pack_sim',
              parameters=[os.path.join(config, 'pack_sim_node.yaml'),
                          {'vehicle': vehicle, 'use_sim_time': use_sim_time}]),
+        Node(package=PACKAGE, executable='ekf_node', name='soc_ekf',
+             parameters=[os.path.join(config, 'ekf_node.yaml'),
+                         {'vehicle': vehicle, 'use_sim_time': use_sim_time}]),
+        Node(package=PACKAGE, executable='recorder_node', name='recorder',
+             condition=IfCondition(PythonExpression(["'", record, "' != ''"])),
+             parameters=[os.path.join(config, 'recorder_node.yaml'),
+                         {'output': record, 'use_sim_time': use_sim_time}]),
+        # the player goes last in the chain's flow control: the EKF's estimate acknowledges
         Node(package=PACKAGE, executable='cycle_player_node', name='cycle_player',
              parameters=[os.path.join(config, 'cycle_player_node.yaml'),
                          {'cycle': cycle, 'max_speed': max_speed, 'publish_clock': use_sim_time,
-                          'flow_control_topic': 'pack/truth', 'flow_control_type': 'pack_truth'}]),
+                          'flow_control_topic': 'soc_estimate', 'flow_control_type': 'soc_estimate'}]),
     ])

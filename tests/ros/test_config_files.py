@@ -75,7 +75,8 @@ def test_launch_file_names_only_what_exists():
     prefix = Path(get_package_prefix('bev_energy_model'))
     nodes = [c for c in ast.walk(tree) if isinstance(c, ast.Call)
              and getattr(c.func, 'id', None) == 'Node']
-    assert len(nodes) == 3
+    assert sorted(kw.value.value for c in nodes for kw in c.keywords if kw.arg == 'executable') == \
+        ['cycle_player_node', 'ekf_node', 'model_node', 'pack_sim_node', 'recorder_node']
     for call in nodes:
         kw = {k.arg: k.value for k in call.keywords}
         exe = kw['executable'].value
@@ -93,5 +94,5 @@ def test_launch_file_names_only_what_exists():
             if isinstance(d, ast.Dict):
                 assert {k.value for k in d.keys} <= declared, exe
     imports = {a.module for a in ast.walk(tree) if isinstance(a, ast.ImportFrom)}
-    assert imports == {'ament_index_python.packages', 'launch', 'launch.actions',
+    assert imports == {'ament_index_python.packages', 'launch', 'launch.actions', 'launch.conditions',
                        'launch.substitutions', 'launch_ros.actions'}

@@ -20,8 +20,26 @@ def register(sub):
     p.add_argument('-p', dest='params', action='append', default=[], metavar='NODE:PARAM:=VALUE',
                    help='override a node parameter (nodes: bag_player, energy_model, soc_ekf, '
                         'recorder); repeatable')
+    p.add_argument('--ignore-recorded-parameters', action='store_true',
+                   help="don't start from the energy_model / soc_ekf parameters that `bev run` "
+                        'saved in BAG/summary.json (default: use them; -p overrides single values)')
     p.add_argument('--timeout-s', type=float, default=3600.0, help='give up after this long')
     p.set_defaults(func=main)
+
+
+def recorded_parameters(bag: str) -> dict:
+    """{node: {param: value}} for energy_model and soc_ekf from ``BAG/summary.json`` as `bev run`
+    writes it ({} when there is none or it has no parameters)."""
+    path = Path(bag)
+    summary = (path if path.is_dir() else path.parent) / 'summary.json'
+    try:
+        data = json.loads(summary.read_text())
+    except (OSError, ValueError):
+        return {}
+    params = data.get('parameters') if isinstance(data, dict) else None
+    if not isinstance(params, dict):
+        return {}
+    return {n: dict(v) for n, v in params.items() if n in ('energy_model', 'soc_ekf') and isinstance(v, dict)}
 
 
 def main(args) -> int:
@@ -37,6 +55,17 @@ def main(args) -> int:
     except StartupError as exc:
         print(f'bev replay: error: {exc}', file=sys.stderr)
         return 2
+    if not args.ignore_recorded_parameters:
+        rec = recorded_parameters(args.bag)
+        used = []
+        for node, params in rec.items():
+            for k, v in params.items():
+                if k not in overrides.get(node, {}) and k not in overrides.get('*', {}):
+                    overrides.setdefault(node, {})[k] = v
+                    used.append(f'{node}:{k}:={v}')
+        if used:
+            print(f'bev replay: with the recorded run\'s parameters ({", ".join(used)}; '
+                  '--ignore-recorded-parameters to drop them)')
     code, ok, s = execute(lambda: build_replay(args.bag, args.out, overrides, rate=args.rate,
                                                overwrite=args.overwrite),
                           timeout_s=args.timeout_s)

@@ -44,10 +44,14 @@ def register(sub):
 
 def main(args) -> int:
     from bev_energy_model.nodes.common import StartupError
-    from bev_energy_model.nodes.pipeline import build_pipeline, execute, parse_overrides
+    from bev_energy_model.nodes.pipeline import (build_pipeline, execute, parse_overrides,
+                                                 resolve_overrides)
 
+    nodes = ['cycle_player', 'energy_model', 'pack_sim', 'soc_ekf'] + ([] if args.no_record else ['recorder'])
     try:
-        overrides = parse_overrides(args.params)
+        # the user's -p first (a name without a node reaches every node that has it), then the
+        # command's defaults for what the user left open
+        overrides = resolve_overrides(parse_overrides(args.params), nodes)
     except StartupError as exc:
         print(f'bev run: error: {exc}', file=sys.stderr)
         return 2
@@ -68,7 +72,7 @@ def main(args) -> int:
             from bev_energy_model.core.vehicle import PresetError, load_vehicle
             soc_truth = overrides['pack_sim'].get('soc0', -1.0)
             if soc_truth is None or soc_truth < 0:
-                soc_truth = load_vehicle(args.vehicle).soc_initial
+                soc_truth = load_vehicle(overrides['pack_sim']['vehicle']).soc_initial
             overrides['soc_ekf']['soc0'] = round(min(1.0, max(0.0, soc_truth + scen['soc_ekf_offset'])), 6)
         except PresetError as exc:
             print(f'bev run: error: {exc}', file=sys.stderr)
@@ -81,6 +85,8 @@ def main(args) -> int:
     if code:
         return code
     out.mkdir(parents=True, exist_ok=True)
+    # the settings of the run, so that `bev replay` of this bag can reproduce it
+    s['parameters'] = {n: v for n, v in overrides.items() if n in ('energy_model', 'soc_ekf', 'pack_sim')}
     (out / 'summary.json').write_text(json.dumps(s, indent=2) + '\n')
     if s.get('bag_missing'):
         ok = False
@@ -109,8 +115,10 @@ def format_summary(s) -> str:
         f"real-time factor {f('real_time_factor', '{:.0f}', 'x')} ({f('wall_time_s', '{:.2f}', ' s')} wall)",
     ]
     if 'soc_ekf_end' in s:
+        prior = (s.get('parameters') or {}).get('soc_ekf', {}).get('soc0')
+        prior = f"prior {prior:.4f}, " if isinstance(prior, (int, float)) and prior >= 0 else ''
         lines.insert(4, f"SOC EKF          {f('soc_ekf_start', '{:.4f}')} -> {f('soc_ekf_end', '{:.4f}')} "
-                        f"(3 sigma {f('soc_ekf_end_3sigma', '{:.4f}')}, "
+                        f"({prior}3 sigma {f('soc_ekf_end_3sigma', '{:.4f}')}, "
                         f"{s.get('ekf_rejected_measurements')} measurements rejected)")
     if 'range_km' in s:
         lines.insert(5, f"remaining range  {f('range_km', '{:.0f}', ' km')} "

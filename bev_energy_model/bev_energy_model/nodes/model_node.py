@@ -48,7 +48,7 @@ from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, NodeDiagnostics
 from bev_energy_model.nodes.pack_sim_node import check_vehicle
 
 PARAMS = [
-    Param('vehicle', 'bmw_i3_2014', 'vehicle preset name (bmw_i3_2014, bmw_i3_2014_epa) or YAML '
+    Param('vehicle', 'bmw_i3_2014', 'vehicle preset name (bmw_i3_2014, bmw_i3_2014_epa, tum_i3_battery_identified) or YAML '
           'path; a change reloads the vehicle and resets the model', validate=check_vehicle),
     Param('soc0', -1.0, "initial model SOC, applied at start and reset; -1 = the preset's soc_initial", '1',
           lo=-1.0, hi=1.0,

@@ -80,6 +80,51 @@ def parse_overrides(items: List[str], nodes=NODE_NAMES) -> Dict[str, Dict[str, A
     return out
 
 
+#: executable module of each pipeline node name (its PARAMS list declares the parameters)
+NODE_MODULES = {'cycle_player': 'cycle_player_node', 'energy_model': 'model_node',
+                'pack_sim': 'pack_sim_node', 'soc_ekf': 'ekf_node', 'recorder': 'recorder_node',
+                'bag_player': 'bag_player_node'}
+
+
+def declared_defaults(node: str) -> Dict[str, Any]:
+    """{parameter: default} a pipeline node declares (plus rclpy's use_sim_time)."""
+    import importlib
+    mod = importlib.import_module(f'bev_energy_model.nodes.{NODE_MODULES[node]}')
+    out = {p.name: p.default for p in mod.PARAMS}
+    out.setdefault('use_sim_time', False)
+    return out
+
+
+def resolve_overrides(overrides: Dict[str, Dict[str, Any]], nodes) -> Dict[str, Dict[str, Any]]:
+    """The user's overrides made explicit per node, before a command adds its own defaults:
+
+    * ``param:=value`` without a node (key '*') goes to every node in ``nodes`` that declares
+      ``param`` (a value given for that node itself wins) - and is an error when none does;
+    * a whole number given for a floating-point parameter becomes a float (``-p x:=8`` means 8.0);
+    * a parameter the named node does not declare is an error.
+    Returns a new dict without the '*' key."""
+    decl = {n: declared_defaults(n) for n in nodes}
+    out = {k: dict(v) for k, v in overrides.items() if k != '*'}
+    for node, params in out.items():
+        if node not in decl:
+            raise StartupError(f'no node {node!r} here (nodes: {", ".join(nodes)})')
+        unknown = [p for p in params if p not in decl[node]]
+        if unknown:
+            raise StartupError(f'node {node} has no parameter {", ".join(unknown)}')
+    for param, value in overrides.get('*', {}).items():
+        owners = [n for n in nodes if param in decl[n]]
+        if not owners:
+            raise StartupError(f'no node has a parameter {param!r} (nodes: {", ".join(nodes)})')
+        for n in owners:
+            out.setdefault(n, {}).setdefault(param, value)
+    for node, params in out.items():
+        for k, v in params.items():
+            d = decl[node][k]
+            if isinstance(d, float) and isinstance(v, int) and not isinstance(v, bool):
+                params[k] = float(v)
+    return out
+
+
 class _Collector(Node):
     """Counts what each stage published and keeps what the summary needs."""
 
@@ -293,9 +338,7 @@ class Pipeline:
 
 
 def _overrides_for(node: str, overrides: Dict[str, Dict[str, Any]]) -> List[Parameter]:
-    merged = dict(overrides.get('*', {}))
-    merged.update(overrides.get(node, {}))
-    return [Parameter(k, value=v) for k, v in merged.items()]
+    return [Parameter(k, value=v) for k, v in overrides.get(node, {}).items()]
 
 
 def build_pipeline(overrides: Optional[Dict[str, Dict[str, Any]]] = None, with_pack: bool = True,
@@ -312,7 +355,9 @@ def build_pipeline(overrides: Optional[Dict[str, Dict[str, Any]]] = None, with_p
     from bev_energy_model.nodes.model_node import ModelNode
     from bev_energy_model.nodes.pack_sim_node import PackSimNode
     from bev_energy_model.nodes.recorder_node import RecorderNode
-    overrides = {k: dict(v) for k, v in (overrides or {}).items()}
+    names = ['cycle_player', 'energy_model'] + (['pack_sim'] if with_pack else []) \
+        + (['soc_ekf'] if with_ekf and with_pack else []) + (['recorder'] if record else [])
+    overrides = resolve_overrides(overrides or {}, names)
     player = overrides.setdefault('cycle_player', {})
     player.setdefault('max_speed', True)
     with_ekf = with_ekf and with_pack          # the EKF observes the simulated pack
@@ -447,10 +492,9 @@ def build_replay(bag: str, out: str, overrides: Optional[Dict[str, Dict[str, Any
             if math.isfinite(m.msg.percentage):
                 soc_ref = float(m.msg.percentage)
                 break
-    overrides = {k: dict(v) for k, v in (overrides or {}).items()}
-    for k in overrides:
-        if k not in ('bag_player', 'energy_model', 'soc_ekf', 'recorder', '*'):
-            raise StartupError(f'replay has no node {k!r} (nodes: bag_player, energy_model, soc_ekf, recorder)')
+    with_ekf = meas is not None
+    overrides = resolve_overrides(overrides or {}, ['bag_player', 'energy_model', 'recorder']
+                                  + (['soc_ekf'] if with_ekf else []))
     player = overrides.setdefault('bag_player', {})
     player.setdefault('bag', str(bag))
     player.setdefault('exclude_topics', ','.join(raw[t] for t in REPLAY_OUTPUTS if t in topics))
@@ -458,7 +502,6 @@ def build_replay(bag: str, out: str, overrides: Optional[Dict[str, Dict[str, Any
         player.setdefault('remap', f"{raw['/battery/state']}:=/pack/battery_state")
     if soc_ref is not None:
         overrides.setdefault('energy_model', {}).setdefault('soc0', round(soc_ref, 6))
-    with_ekf = meas is not None
     if rate is None:
         player.setdefault('max_speed', True)
         src = ('/pack/battery_state', 'soc_estimate', 'soc_estimate') if with_ekf else \

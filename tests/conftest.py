@@ -1,11 +1,13 @@
-"""Test-wide set-up: DDS isolation and paths.
+"""Test-wide set-up: DDS isolation, paths, an rclpy context per test and the node test rig.
 
 ``make test`` (scripts/run_tests.sh) already exports a per-run ROS_DOMAIN_ID and
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; the defaults below cover a bare ``pytest`` run in a
 shell that sourced env.sh.  They must be set before rclpy initialises a context.
 """
+import math
 import os
 import random
+import time
 from pathlib import Path
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -42,3 +44,132 @@ def shared_data() -> Path:
         pytest.skip(f'shared reference data not found at {SHARED_DATA} (expected ../shared/data '
                     'beside the repository)')
     return SHARED_DATA
+
+
+# Fields that sensor_msgs/BatteryState defines as NaN = "not measured"; our nodes document which
+# ones they leave unmeasured (module docstrings of model_node / pack_sim_node / ekf_node).
+NAN_ALLOWED = {
+    'model': {'temperature'},
+    'ekf': {'temperature'},
+    'pack': {'temperature', 'charge', 'capacity', 'percentage'},
+}
+
+
+def non_finite_fields(msg, path=''):
+    """Names of the float fields (recursively, arrays included) of ``msg`` that are not finite."""
+    bad = []
+    allowed = NAN_ALLOWED.get(getattr(msg, 'location', None), set()) \
+        if type(msg).__name__ == 'BatteryState' else set()
+    for name in msg.get_fields_and_field_types():
+        v = getattr(msg, name)
+        where = f'{path}{name}'
+        if isinstance(v, float):
+            if not math.isfinite(v) and name not in allowed:
+                bad.append(where)
+        elif hasattr(v, 'get_fields_and_field_types'):
+            bad += non_finite_fields(v, where + '.')
+        elif isinstance(v, (list, tuple)) or hasattr(v, 'tolist'):
+            for i, x in enumerate(list(v)):
+                if isinstance(x, float) and not math.isfinite(x):
+                    bad.append(f'{where}[{i}]')
+                elif hasattr(x, 'get_fields_and_field_types'):
+                    bad += non_finite_fields(x, f'{where}[{i}].')
+    return bad
+
+
+
+
+def _our_topics():
+    from bev_msgs.msg import (CycleStatus, DriveSample, EnergyTotals, PackTruth, PowertrainState,
+                              RangeEstimate, SocEstimate)
+    from sensor_msgs.msg import BatteryState
+    return {'powertrain_state': PowertrainState, 'energy_totals': EnergyTotals,
+            'model/battery_state': BatteryState, 'pack/truth': PackTruth,
+            'pack/battery_state': BatteryState, 'soc_estimate': SocEstimate,
+            'range_estimate': RangeEstimate, 'ekf/battery_state': BatteryState,
+            'drive_sample': DriveSample, 'cycle_player/status': CycleStatus,
+            'bag_player/status': CycleStatus}
+
+
+@pytest.fixture
+def rig(ros_context):
+    """Executor + probe node; nodes added with ``rig.add`` are destroyed after the test.
+    ``rig.got[topic]`` lists what the probe received on the topics it listens to (``listen``),
+    ``rig.diag[node]`` the DiagnosticStatus of each node, in order."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from bev_energy_model.nodes.common import data_qos, latched_qos
+
+    class Rig:
+        def __init__(self):
+            self.ex = SingleThreadedExecutor(context=ros_context)
+            self.probe = rclpy.create_node('probe', context=ros_context)
+            self.ex.add_node(self.probe)
+            self.nodes = []
+            self.got = {}
+            self.diag = {}
+            self._pubs = {}
+            self.probe.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+
+        def _on_diag(self, msg):
+            for st in msg.status:
+                self.diag.setdefault(st.hardware_id, []).append(st)
+
+        def listen(self, *topics):
+            types = _our_topics()
+            for t in topics:
+                lst = self.got.setdefault(t, [])
+                qos = latched_qos() if t.endswith('status') else data_qos()
+                self.probe.create_subscription(types[t], t, lst.append, qos)
+
+        def publisher(self, topic, cls):
+            pub = self.probe.create_publisher(cls, topic, data_qos())
+            self._pubs[topic] = pub
+            return pub
+
+        def add(self, cls, name, **params):
+            node = cls(name, context=ros_context,
+                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+            self.ex.add_node(node)
+            self.nodes.append(node)
+            return node
+
+        def spin(self, pred, timeout=10.0):
+            end = time.monotonic() + timeout
+            while not pred():
+                if time.monotonic() > end:
+                    return pred()
+                self.ex.spin_once(timeout_sec=0.01)
+            return True
+
+        def spin_for(self, seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                self.ex.spin_once(timeout_sec=0.01)
+
+        def connected(self, pub, *topics, timeout=10.0):
+            return self.spin(lambda: pub.get_subscription_count() >= 1
+                             and all(self.probe.count_publishers(t) >= 1 for t in topics), timeout)
+
+        def all_messages(self):
+            return [(t, m) for t, lst in self.got.items() for m in lst]
+
+        def assert_no_nan(self):
+            bad = [(t, non_finite_fields(m)) for t, m in self.all_messages()]
+            bad = [b for b in bad if b[1]]
+            assert not bad, f'non-finite fields published: {bad[:5]}'
+            assert sum(len(v) for v in self.got.values()) > 0
+
+        def last_diag(self, node):
+            from bev_energy_model.nodes.diagnostics import level_of, values_of
+            st = self.diag[node][-1]
+            return level_of(st), st.message, values_of(st)
+
+    r = Rig()
+    yield r
+    for n in r.nodes + [r.probe]:
+        r.ex.remove_node(n)
+        n.destroy_node()
+    r.ex.shutdown()

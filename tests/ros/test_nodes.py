@@ -7,38 +7,6 @@ from rclpy.parameter import Parameter
 
 from bev_energy_model.nodes.common import StartupError, data_qos, latched_qos, s_to_stamp, stamp_to_s
 
-from rosutil import spin_until
-
-
-@pytest.fixture
-def rig(ros_context):
-    """An executor with a probe node; nodes added by the test are destroyed afterwards."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    class Rig:
-        def __init__(self):
-            self.ex = SingleThreadedExecutor(context=ros_context)
-            self.probe = rclpy.create_node('probe', context=ros_context)
-            self.ex.add_node(self.probe)
-            self.nodes = []
-
-        def add(self, cls, name, **params):
-            node = cls(name, context=ros_context,
-                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-            self.ex.add_node(node)
-            self.nodes.append(node)
-            return node
-
-        def spin(self, pred, timeout=10.0):
-            return spin_until(self.ex, pred, timeout)
-
-    r = Rig()
-    yield r
-    for n in r.nodes + [r.probe]:
-        r.ex.remove_node(n)
-        n.destroy_node()
-    r.ex.shutdown()
 
 
 def _sample(i, t, v, grade=0.0, aux=None):

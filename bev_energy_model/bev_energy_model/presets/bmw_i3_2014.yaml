@@ -180,10 +180,13 @@ capacity_ah: 60.0
 # Default initial SOC: ASSUMED 0.85 (a freshly charged car: displayed 100 % = 85-87 % BMS SoC
 # in the TUM data; TripA01 starts at 0.869).
 soc_initial: 0.85
-# Usable window: ASSUMED soc_min 0.0 (no discharge below; the BMS reserve is not modelled)
-# and soc_max 0.87 (= displayed 100 %): regen that would push SOC above it goes to the
-# friction brakes.
-soc_min: 0.0
+# Usable window: soc_min 0.08 = the BMS's own bottom, 'min. SoC [%]' = 8 on every TUM trip
+# (TUM data, doi:10.21227/6jr9-5235); the logged 'displayed SoC' extrapolates to 0 % there
+# (displayed 39 % at 38.2 %, 100 % at ~86 % BMS SoC): the car's "empty".  No discharge below it
+# (the model delivers what the pack has and flags the shortfall); the range estimate counts
+# down to it.  soc_max 0.87 (= displayed 100 %, ASSUMED from the same logs): regen that would
+# push SOC above it goes to the friction brakes.
+soc_min: 0.08
 soc_max: 0.87
 # Open-circuit voltage of the pack [V] vs SOC (96 cells in series, NMC; per cell x 96).
 # 0.30-0.875: fitted on the TUM data (intercept of V = OCV + R*I per 5 % SoC bin, cells

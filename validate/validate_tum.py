@@ -463,8 +463,9 @@ def energy_split(variant: "Variant", trips: Sequence[TumTrip]) -> List[Dict[str,
     * mech: integral of the motor shaft power, measured (logged torque x motor speed from the
       logged speed) vs model (motor_mech_power_w), split into traction (> 0) and regen (< 0);
       this side holds the road load, the grade, the mass and the driving;
-    * overhead: battery energy - HVAC - LV base load - net shaft energy, measured vs model, i.e.
-      motor/inverter/gearbox/battery losses plus any load the log does not show;
+    * overhead: battery (terminal) energy - HVAC - LV base load - net shaft energy, measured vs
+      model, i.e. the motor + inverter losses plus any load the log does not show (gearbox losses
+      are on the shaft side of it, battery losses before the terminals);
     * heater request: share of the time 'Requested Heating Power' > 500 W in trips whose log
       has no heater draw column (A03-A16), and the standstill excess V*I - HVAC - base load
       [W] (what an unlogged load draws when the car stands; ~0 when nothing is missing).
@@ -475,10 +476,11 @@ def energy_split(variant: "Variant", trips: Sequence[TumTrip]) -> List[Dict[str,
         aux = tr.aux_power_w + variant.base_load_w
         r = simulate(veh, tr.time_s, tr.speed_mps, grade_rad=tr.grade_rad, aux_power_w=aux,
                      soc0=tr.soc_start(), battery_temperature_c=trip_battery_temperature_c(tr))
-        dt = np.gradient(tr.time_s)
+        dt = np.diff(tr.time_s)
 
-        def wh(x):
-            return float(np.sum(np.asarray(x) * dt) / 3600.0)
+        def wh(x):      # trapezoid, as measured_energy_wh (NaN samples count as 0)
+            x = np.nan_to_num(np.asarray(x, dtype=float))
+            return float(np.sum(0.5 * (x[1:] + x[:-1]) * dt) / 3600.0)
 
         w = tr.speed_mps * veh.gear_ratio / veh.wheel_radius_m
         pm = np.nan_to_num(tr.motor_torque_nm) * w

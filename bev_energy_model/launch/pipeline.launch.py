@@ -13,11 +13,22 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.conditions import LaunchConfigurationEquals, LaunchConfigurationNotEquals
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 PACKAGE = 'bev_energy_model'
+
+
+def _player(config, cycle, max_speed, use_sim_time, subscribers, condition):
+    # drive_sample is read by the model and the EKF (and the recorder): the player starts once
+    # all of them listen, so that none misses the first samples
+    return Node(package=PACKAGE, executable='cycle_player_node', name='cycle_player', condition=condition,
+                parameters=[os.path.join(config, 'cycle_player_node.yaml'),
+                            {'cycle': cycle, 'max_speed': max_speed, 'publish_clock': use_sim_time,
+                             'wait_for_subscribers': subscribers,
+                             # flow control: the EKF's estimate, the last stage, acknowledges
+                             'flow_control_topic': 'soc_estimate', 'flow_control_type': 'soc_estimate'}])
 
 
 def generate_launch_description():
@@ -44,12 +55,9 @@ def generate_launch_description():
              parameters=[os.path.join(config, 'ekf_node.yaml'),
                          {'vehicle': vehicle, 'use_sim_time': use_sim_time}]),
         Node(package=PACKAGE, executable='recorder_node', name='recorder',
-             condition=IfCondition(PythonExpression(["'", record, "' != ''"])),
+             condition=LaunchConfigurationNotEquals('record', ''),
              parameters=[os.path.join(config, 'recorder_node.yaml'),
                          {'output': record, 'use_sim_time': use_sim_time}]),
-        # the player goes last in the chain's flow control: the EKF's estimate acknowledges
-        Node(package=PACKAGE, executable='cycle_player_node', name='cycle_player',
-             parameters=[os.path.join(config, 'cycle_player_node.yaml'),
-                         {'cycle': cycle, 'max_speed': max_speed, 'publish_clock': use_sim_time,
-                          'flow_control_topic': 'soc_estimate', 'flow_control_type': 'soc_estimate'}]),
+        _player(config, cycle, max_speed, use_sim_time, 2, LaunchConfigurationEquals('record', '')),
+        _player(config, cycle, max_speed, use_sim_time, 3, LaunchConfigurationNotEquals('record', '')),
     ])

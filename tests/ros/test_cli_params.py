@@ -52,24 +52,45 @@ def test_bev_run_applies_unqualified_vehicle_and_replay_reuses_the_run_parameter
     base = _bev('run', '--cycle', short_cycle, '--out', tmp_path / 'a', '--no-record')
     assert base.returncode == 0, base.stderr
     epa = _bev('run', '--cycle', short_cycle, '--out', tmp_path / 'b', '-p', 'vehicle:=bmw_i3_2014_epa',
-               '-p', 'energy_model:max_accel_mps2:=8')
+               '-p', 'energy_model:max_accel_mps2:=8', '-p', 'soc0:=0.7')
     assert epa.returncode == 0, epa.stderr
     sa = json.loads((tmp_path / 'a' / 'summary.json').read_text())
     sb = json.loads((tmp_path / 'b' / 'summary.json').read_text())
+    # summary.json holds every node's effective parameters, read back from the nodes
     for node in ('energy_model', 'pack_sim', 'soc_ekf'):
         assert sb['parameters'][node]['vehicle'] == 'bmw_i3_2014_epa', node
+        assert sa['parameters'][node]['vehicle'] == 'bmw_i3_2014', node
     assert sb['parameters']['energy_model']['max_accel_mps2'] == 8.0
+    assert sb['parameters']['pack_sim']['r0_scale'] == 1.2          # the aged scenario's default
     assert sb['wh_per_km'] != pytest.approx(sa['wh_per_km'], rel=1e-3)   # another vehicle drove
+    # `soc0:=0.7` without a node moved the model and the truth pack; the aged scenario still
+    # starts the EKF 20 points below the truth
+    assert sb['parameters']['energy_model']['soc0'] == 0.7 and sb['parameters']['pack_sim']['soc0'] == 0.7
+    assert sb['parameters']['soc_ekf']['soc0'] == pytest.approx(0.5)
+    assert sb['soc_truth_start'] == pytest.approx(0.7, abs=1e-3)
     # the aged scenario started the EKF 20 points low; the replay takes that from summary.json
     soc0 = sb['parameters']['soc_ekf']['soc0']
     rep = _bev('replay', tmp_path / 'b', '--out', tmp_path / 'r')
     assert rep.returncode == 0, rep.stderr
     assert f'soc_ekf:soc0:={soc0}' in rep.stdout and 'energy_model:vehicle:=bmw_i3_2014_epa' in rep.stdout
+    assert 'soc_ekf:vehicle:=bmw_i3_2014_epa' in rep.stdout
     sr = json.loads((tmp_path / 'r' / 'summary.json').read_text())
     assert sr['soc_ekf_start'] == sb['soc_ekf_start'] and sr['soc_ekf_end'] == sb['soc_ekf_end']
+    assert sr['parameters']['soc_ekf'] == sb['parameters']['soc_ekf']
     fresh = _bev('replay', tmp_path / 'b', '--out', tmp_path / 'f', '--ignore-recorded-parameters')
     assert fresh.returncode == 0, fresh.stderr
     assert json.loads((tmp_path / 'f' / 'summary.json').read_text())['soc_ekf_start'] != sb['soc_ekf_start']
+
+
+def test_replay_drops_recorded_parameters_of_nodes_it_does_not_run(short_cycle, tmp_path):
+    """A run bag recorded without the pack measurements replays the model only: the saved
+    soc_ekf parameters are reported as not applied instead of failing the replay."""
+    run = _bev('run', '--cycle', short_cycle, '--out', tmp_path / 'b', '-p',
+               'recorder:topics:=drive_sample:bev_msgs/msg/DriveSample')
+    assert run.returncode == 0, run.stderr
+    rep = _bev('replay', tmp_path / 'b', '--out', tmp_path / 'r')
+    assert rep.returncode == 0, rep.stderr
+    assert 'not applied' in rep.stdout and 'soc_ekf:soc0' in rep.stdout
 
 
 def test_bev_run_unknown_parameter_is_one_clear_error(short_cycle, tmp_path):
@@ -89,5 +110,5 @@ def test_closed_pipe_ends_quietly(tmp_path):
                             stderr=subprocess.PIPE)
     proc.stdout.close()                        # the reader is gone before anything is written
     err = proc.stderr.read().decode()
-    proc.wait(timeout=60)
+    assert proc.wait(timeout=60) == 141          # 128 + SIGPIPE, as a Unix tool reports it
     assert 'Traceback' not in err and 'BrokenPipe' not in err, err

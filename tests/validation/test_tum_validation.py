@@ -141,25 +141,38 @@ def test_energy_targets_on_held_out_preset_as_written(results):
 
 def test_energy_error_is_on_the_road_load_side(results):
     """Why the energy targets are missed, checked against a second measurement - the logged motor
-    torque: on every trip without a heater request the log cannot account for (and with a
-    consistent current log, i.e. not TripB02) the electrical overhead (battery energy - HVAC -
-    base load - shaft energy) of the model matches the measured one within 100 Wh, while the
-    model's shaft (traction) energy is off by -15 % .. +11 % from trip to trip - the road load,
-    grade or mass of the actual drive, which no global parameter can follow."""
+    torque.  On every trip with a complete log (no heater request the log cannot account for, a
+    consistent current log, i.e. not TripB02) the model's electrical overhead (battery energy -
+    HVAC - base load - shaft energy) matches the measured one within 3 % of the trip's energy,
+    and where the energy error exceeds 5 % the shaft side (traction + regen) carries >= 80 % of
+    it; the model's traction energy is off by -15 % .. +11 % from trip to trip - the road load,
+    grade or mass of the actual drive, which no global parameter can follow.  The exception is
+    TripB13 (2.8 km, the worst held-out trip, +19 %): there the model recovers 64 Wh less regen
+    and shows 65 Wh more overhead.  On the trips whose heater request the log cannot account for
+    the overhead carries the error instead (an unlogged heater draw)."""
     vt = results["vt"]
     rows = vt.energy_split(results["fitted_variant"], results["trips"])
     trac = []
+    checked = 0
     for r in rows:
         assert np.isfinite(r["overhead_meas_wh"]) and np.isfinite(r["overhead_model_wh"]), r["name"]
-        if r["heater_request_share"] > 0.05 or r["name"] in vt.SOC_EXCLUDED:
+        if r["heater_request_share"] > 0.05 or r["name"] in vt.SOC_EXCLUDED or r["name"] == "TripB13":
             continue
-        assert abs(r["overhead_model_wh"] - r["overhead_meas_wh"]) <= 100.0, r
+        e = r["measured_wh"]
+        d_total = r["model_wh"] - e
+        d_shaft = (r["mech_traction_model_wh"] - r["mech_traction_meas_wh"]
+                   + r["mech_regen_model_wh"] - r["mech_regen_meas_wh"])
+        d_over = r["overhead_model_wh"] - r["overhead_meas_wh"]
+        assert abs(d_over) <= 0.03 * e, r
+        if abs(d_total) > 0.05 * e:
+            assert d_shaft / d_total >= 0.8, r
+            checked += 1
         trac.append((r["mech_traction_model_wh"] - r["mech_traction_meas_wh"]) / r["mech_traction_meas_wh"])
     trac = np.array(trac)
-    assert len(trac) >= 14
-    assert trac.min() < -0.09 and trac.max() > 0.09      # the scatter the targets run into
-    # the unlogged heater shows: every trip with a heater request > 50 % of the time draws more
-    # than the model at standstill and overall
+    assert len(trac) >= 14 and checked >= 6
+    assert -0.17 <= trac.min() <= -0.13 and 0.09 <= trac.max() <= 0.13   # the quoted -15 .. +11 %
+    # the unlogged heater: every trip with a heater request > 50 % of the time draws more than
+    # the model beyond the shaft
     heated = [r for r in rows if r["heater_request_share"] > 0.5]
     assert heated
     for r in heated:

@@ -27,6 +27,17 @@ def register(sub):
     p.set_defaults(func=main)
 
 
+def bag_has_measurements(bag: str) -> bool:
+    """True when the bag holds a pack measurement topic (then the replay runs the EKF)."""
+    from bev_energy_model.bag.reader import BagError, BagReader
+    from bev_energy_model.nodes.pipeline import MEASUREMENT_TOPICS
+    try:
+        names = {'/' + t.lstrip('/') for t in BagReader(bag).topics}
+    except BagError:
+        return False            # build_replay reports the bad bag
+    return any(t in names for t in MEASUREMENT_TOPICS)
+
+
 def recorded_parameters(bag: str) -> dict:
     """{node: {param: value}} for energy_model and soc_ekf from ``BAG/summary.json`` as `bev run`
     writes it ({} when there is none or it has no parameters)."""
@@ -45,7 +56,8 @@ def recorded_parameters(bag: str) -> dict:
 def main(args) -> int:
     from bev_energy_model.commands.run import format_summary
     from bev_energy_model.nodes.common import StartupError
-    from bev_energy_model.nodes.pipeline import build_replay, execute, parse_overrides
+    from bev_energy_model.nodes.pipeline import (build_replay, execute, parse_overrides,
+                                                 recorded_defaults)
 
     if Path(args.out).resolve() == Path(args.bag).resolve():
         print('bev replay: error: --out must differ from the input bag', file=sys.stderr)
@@ -57,15 +69,20 @@ def main(args) -> int:
         return 2
     if not args.ignore_recorded_parameters:
         rec = recorded_parameters(args.bag)
-        used = []
-        for node, params in rec.items():
-            for k, v in params.items():
-                if k not in overrides.get(node, {}) and k not in overrides.get('*', {}):
-                    overrides.setdefault(node, {})[k] = v
-                    used.append(f'{node}:{k}:={v}')
-        if used:
-            print(f'bev replay: with the recorded run\'s parameters ({", ".join(used)}; '
-                  '--ignore-recorded-parameters to drop them)')
+        if rec:
+            nodes = ['energy_model', 'soc_ekf'] if bag_has_measurements(args.bag) else ['energy_model']
+            before = {n: dict(v) for n, v in overrides.items()}
+            overrides, dropped = recorded_defaults(rec, nodes, overrides)
+            from bev_energy_model.nodes.pipeline import declared_defaults
+            used = [(n, k, v) for n, ps in overrides.items() for k, v in ps.items()
+                    if n in nodes and k not in before.get(n, {})]
+            shown = [f'{n}:{k}:={v}' for n, k, v in used if declared_defaults(n).get(k) != v]
+            print(f'bev replay: the recorded run\'s {len(used)} parameters applied (-p overrides '
+                  f'single values, --ignore-recorded-parameters drops them); not at their defaults: '
+                  f'{", ".join(shown) or "none"}')
+            if dropped:
+                print(f'bev replay: recorded parameters not applied (no such node or parameter here): '
+                      f'{", ".join(dropped)}')
     code, ok, s = execute(lambda: build_replay(args.bag, args.out, overrides, rate=args.rate,
                                                overwrite=args.overwrite),
                           timeout_s=args.timeout_s)

@@ -51,7 +51,8 @@ def main(args) -> int:
     try:
         # the user's -p first (a name without a node reaches every node that has it), then the
         # command's defaults for what the user left open
-        overrides = resolve_overrides(parse_overrides(args.params), nodes)
+        given = parse_overrides(args.params)
+        overrides = resolve_overrides(given, nodes)
     except StartupError as exc:
         print(f'bev run: error: {exc}', file=sys.stderr)
         return 2
@@ -67,7 +68,9 @@ def main(args) -> int:
     scen = SCENARIOS[args.scenario]
     for k, v in scen['pack_sim'].items():
         overrides['pack_sim'].setdefault(k, v)
-    if scen['soc_ekf_offset'] and 'soc0' not in overrides['soc_ekf']:
+    # the scenario's EKF start offset holds unless the user set the EKF's start itself
+    # (`-p soc0:=X` without a node moves the truth pack and the model; the EKF starts off from it)
+    if scen['soc_ekf_offset'] and 'soc0' not in given.get('soc_ekf', {}):
         try:
             from bev_energy_model.core.vehicle import PresetError, load_vehicle
             soc_truth = overrides['pack_sim'].get('soc0', -1.0)
@@ -85,8 +88,6 @@ def main(args) -> int:
     if code:
         return code
     out.mkdir(parents=True, exist_ok=True)
-    # the settings of the run, so that `bev replay` of this bag can reproduce it
-    s['parameters'] = {n: v for n, v in overrides.items() if n in ('energy_model', 'soc_ekf', 'pack_sim')}
     (out / 'summary.json').write_text(json.dumps(s, indent=2) + '\n')
     if s.get('bag_missing'):
         ok = False

@@ -120,9 +120,36 @@ def resolve_overrides(overrides: Dict[str, Dict[str, Any]], nodes) -> Dict[str, 
     for node, params in out.items():
         for k, v in params.items():
             d = decl[node][k]
-            if isinstance(d, float) and isinstance(v, int) and not isinstance(v, bool):
-                params[k] = float(v)
+            if isinstance(d, float) and not isinstance(v, bool) and isinstance(v, (int, str)):
+                try:       # 8 -> 8.0; '1e3' (YAML 1.1 reads it as a string) -> 1000.0
+                    params[k] = float(v)
+                except (OverflowError, ValueError):
+                    if isinstance(v, int):
+                        raise StartupError(f'{node}:{k}: {v} is out of the floating-point range') from None
     return out
+
+
+def recorded_defaults(recorded: Dict[str, Dict[str, Any]], nodes,
+                      overrides: Dict[str, Dict[str, Any]]) -> Tuple[Dict[str, Dict[str, Any]], List[str]]:
+    """The parameters a recorded run saved (``summary.json`` 'parameters'), as overrides of lower
+    rank than the user's: only for ``nodes`` (the ones this command creates), only parameters
+    they still declare, and not where the user gave a value (node-qualified or without a node).
+    Returns (overrides merged with them, the recorded values that were dropped, as text)."""
+    out = {k: dict(v) for k, v in overrides.items()}
+    dropped: List[str] = []
+    for node, params in recorded.items():
+        if not isinstance(params, dict):
+            continue
+        if node not in nodes:
+            dropped += [f'{node}:{k}' for k in params] if node in NODE_MODULES else []
+            continue
+        decl = declared_defaults(node)
+        for k, v in params.items():
+            if k not in decl or not isinstance(v, (bool, int, float, str)):
+                dropped.append(f'{node}:{k}')
+            elif k not in out.get(node, {}) and k not in out.get('*', {}):
+                out.setdefault(node, {})[k] = v
+    return out, dropped
 
 
 class _Collector(Node):
@@ -270,6 +297,9 @@ class Pipeline:
         if self.with_ekf:
             want.update({'/soc_estimate': m.estimates, '/ekf/battery_state': m.estimates,
                          '/range_estimate': m.ranges})
+        rec = self.nodes.get('recorder')
+        if rec is not None:        # only what the recorder was told to record (`topics`, regex)
+            want = {t: n for t, n in want.items() if rec.wants(t)}
         return want
 
     def _recorded_all(self) -> bool:
@@ -327,6 +357,10 @@ class Pipeline:
             out['range_lower_km'] = m.last_range.range_lower_m / 1000.0
             out['range_upper_km'] = m.last_range.range_upper_m / 1000.0
             out['range_consumption_wh_per_km'] = m.last_range.consumption_wh_per_km
+        # every node's effective parameters (defaults included), so that a replay can reproduce
+        # this run even after a default changes
+        out['parameters'] = {name: dict(n.params.values) for name, n in self.nodes.items()
+                             if hasattr(n, 'params')}
         return out
 
     def shutdown(self):

@@ -186,6 +186,11 @@ class RecorderNode(Node):
         ns = self.get_namespace().rstrip('/')
         return f'{ns}/{topic}'
 
+    def wants(self, topic: str) -> bool:
+        """True when ``topic`` is one this recorder records (all topics, the list, or the regex;
+        minus exclude_regex)."""
+        return self._wanted(self._full(topic))
+
     def _wanted(self, topic: str) -> bool:
         if self._exclude is not None and self._exclude.fullmatch(topic):
             return False

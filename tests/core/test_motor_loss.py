@@ -1,18 +1,18 @@
 """Motor loss model (motor_loss_model: loss_map) and the regen power limit vs battery
 temperature (regen_power_limit_vs_temperature / battery_temperature_c)."""
 import dataclasses
-import textwrap
 
 import numpy as np
 import pytest
 
 import _helpers  # noqa: F401
-from _helpers import compare
+from _helpers import balance_ok, compare, preset_lines_without_loss_map
+from _helpers import expect_preset_error as _expect
+from _helpers import override_preset as _override
 from bev_energy_model.core import (LIMIT_REGEN, MODE_BRAKING, PresetError, StreamingModel, load_cycle,
-                                   load_vehicle, resample, simulate, summarize)
+                                   load_vehicle, resample, simulate)
 from bev_energy_model.core.model import SIM_FIELDS
 from bev_energy_model.core.tables import Map2D, efficiency_to_loss_map, loss_to_efficiency_map
-from bev_energy_model.core.vehicle import PRESET_DIR
 
 BASE = load_vehicle("bmw_i3_2014")
 assert BASE.motor_loss_model == "loss_map"
@@ -21,14 +21,6 @@ LMAP = Map2D(BASE.motor_loss_map_speed_radps, BASE.motor_loss_map_torque_nm, BAS
 # regen limit: 5 kW at -10 degC, 15 kW at 0 degC, 50 kW (= regen_max_power_w) from 25 degC
 TEMP = dataclasses.replace(BASE, regen_limit_temperature_c=(-10.0, 0.0, 25.0),
                            regen_limit_power_w=(5000.0, 15000.0, 50000.0))
-
-
-def balance_ok(res, tol=1e-6):
-    s = summarize(res)
-    assert s["energy_balance_residual_rel"] < tol, s["energy_balance_residual_rel"]
-    scale = np.abs(res.battery_internal_power_w) + np.abs(res.wheel_power_w) + 1.0
-    assert np.all(np.abs(res.balance_residual_w) <= tol * scale)
-    return s
 
 
 def run_stream(veh, t, v, grade=None, aux=None, temp=None):
@@ -147,16 +139,7 @@ def test_efficiency_to_loss_extrapolates_p0_points_linearly():
 
 
 def test_loader_converts_efficiency_map_without_loss_table(tmp_path):
-    text = (PRESET_DIR / "bmw_i3_2014.yaml").read_text()
-    keep, skip = [], False
-    for line in text.splitlines():
-        if line.startswith("motor_loss_map:"):
-            skip = True
-            continue
-        if skip and (line.startswith(" ") or not line.strip()):
-            continue
-        skip = False
-        keep.append(line)
+    keep = preset_lines_without_loss_map()
     p = tmp_path / "v.yaml"
     p.write_text("\n".join(keep))
     v = load_vehicle(p)
@@ -241,21 +224,6 @@ def test_streaming_equals_vectorized_loss_map_with_temperature(name):
 
 
 # ---- preset validation -------------------------------------------------------------------
-def _override(tmp_path, extra, name="v.yaml"):
-    p = tmp_path / name
-    p.write_text(f"extends: {PRESET_DIR / 'bmw_i3_2014.yaml'}\n" + textwrap.dedent(extra))
-    return p
-
-
-def _expect(path, *fragments):
-    with pytest.raises(PresetError) as ei:
-        load_vehicle(path)
-    msg = str(ei.value)
-    assert str(path) in msg, msg
-    for f in fragments:
-        assert f in msg, msg
-
-
 @pytest.mark.parametrize("table,fragments", [
     ("""
      motor_loss_map:
@@ -326,17 +294,8 @@ def test_preset_errors_name_the_key(tmp_path, table, fragments):
 
 def test_loss_map_needs_a_table(tmp_path):
     # loss_map with the 1-D efficiency curve and no loss table: nothing to convert from
-    text = (PRESET_DIR / "bmw_i3_2014.yaml").read_text()
-    lines, skip = [], False
-    for line in text.splitlines():
-        if line.startswith("motor_loss_map:"):
-            skip = True
-            continue
-        if skip and (line.startswith(" ") or not line.strip()):
-            continue
-        skip = False
-        lines.append("motor_efficiency_model: power_fraction" if line.startswith("motor_efficiency_model:")
-                     else line)
+    lines = ["motor_efficiency_model: power_fraction" if line.startswith("motor_efficiency_model:")
+             else line for line in preset_lines_without_loss_map()]
     p = tmp_path / "v.yaml"
     p.write_text("\n".join(lines))
     _expect(p, "motor_loss_model: loss_map", "'motor_loss_map'")

@@ -6,21 +6,13 @@ import numpy as np
 import pytest
 
 import _helpers  # noqa: F401
+from _helpers import balance_ok
 from bev_energy_model.core import (LIMIT_REGEN, MODE_BRAKING, MODE_STANDSTILL, MODE_TRACTION,
                                    load_cycle, load_vehicle, resample, simulate, summarize)
 
 BASE = load_vehicle("bmw_i3_2014")
 EPA = load_vehicle("bmw_i3_2014_epa")
 CYCLES = ("udds", "hwfet", "us06")
-
-
-def balance_ok(res, tol=1e-6):
-    s = summarize(res)
-    assert s["energy_balance_residual_rel"] < tol, s["energy_balance_residual_rel"]
-    # per step too (relative to the step's battery internal power scale)
-    scale = np.abs(res.battery_internal_power_w) + np.abs(res.wheel_power_w) + 1.0
-    assert np.all(np.abs(res.balance_residual_w) <= tol * scale)
-    return s
 
 
 def test_constant_speed_flat_force_is_rolling_plus_aero():

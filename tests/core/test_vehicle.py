@@ -1,9 +1,10 @@
 import dataclasses
-import textwrap
 
 import pytest
 
 import _helpers  # noqa: F401  (puts the package on sys.path)
+from _helpers import expect_preset_error as _expect
+from _helpers import override_preset as _override
 from bev_energy_model.core import PresetError, VehicleParams, list_presets, load_vehicle
 from bev_energy_model.core.vehicle import PRESET_DIR
 
@@ -47,21 +48,6 @@ def _write(tmp_path, text, name="v.yaml"):
     p = tmp_path / name
     p.write_text(text)
     return p
-
-
-def _override(tmp_path, extra, name="v.yaml"):
-    # child preset that extends the shipped one by absolute path
-    return _write(tmp_path, f"extends: {PRESET_DIR / 'bmw_i3_2014.yaml'}\n" + textwrap.dedent(extra), name)
-
-
-def _expect(path, *fragments):
-    with pytest.raises(PresetError) as ei:
-        load_vehicle(path)
-    msg = str(ei.value)
-    assert str(path) in msg, msg
-    for f in fragments:
-        assert f in msg, msg
-    return msg
 
 
 def test_missing_key(tmp_path):

@@ -53,7 +53,22 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'bev_energy_model'))
 
-from bev_energy_model.core import load_vehicle, simulate, summarize  # noqa: E402
+from bev_energy_model.core import load_vehicle, summarize  # noqa: E402
+from bev_energy_model.core import simulate as _simulate  # noqa: E402
+from bev_energy_model.core.inputs import DEFAULT_LIMITS  # noqa: E402
+
+# The trips as logged: TripB02's speed signal drops twice within 0.1 s (4.5 -> 1.4 and 9.8 ->
+# 0 m/s: -30 and -98 m/s^2), which the model's input rules refuse (core/inputs.py; `bev replay`'s
+# model node rejects the ~7 samples after each drop as accel_too_large).  The validation
+# integrates every logged sample, as it always did: no acceleration limit here, every other
+# rule as everywhere.
+TRIP_LIMITS = replace(DEFAULT_LIMITS, max_accel_mps2=float('inf'))
+
+
+def simulate(*args, **kwargs):
+    return _simulate(*args, limits=TRIP_LIMITS, **kwargs)
+
+
 from bev_energy_model.core.tum import (  # noqa: E402
     TumTrip,
     coulomb_ah,

@@ -101,7 +101,7 @@ def test_tiny_battery_soc_bounded():
     p = dataclasses.replace(BASE, capacity_ah=0.5, soc_initial=0.5)
     c = load_cycle('udds')
     res = simulate(p, c.time_s, c.speed_mps)
-    assert res.solver == 'scalar loop'
+    assert 'scalar loop' in res.solver  # (after a vectorized prefix)
     assert res.soc.min() >= p.soc_min - 1e-12 and res.soc.max() <= p.soc_max + 1e-12
     s = summarize(res)
     assert s['limit_events']['soc'] > 0 and s['shortfall_wh'] > 0

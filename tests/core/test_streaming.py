@@ -70,7 +70,7 @@ def test_scalar_fallback_equals_streaming():
     p = dataclasses.replace(BASE, capacity_ah=0.4, soc_initial=0.3)
     c = load_cycle('us06')
     res = simulate(p, c.time_s, c.speed_mps)
-    assert res.solver == 'scalar loop'
+    assert 'scalar loop' in res.solver  # (after a vectorized prefix)
     rows, _ = run_stream(p, c)
     compare(rows, res)
 

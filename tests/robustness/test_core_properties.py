@@ -79,9 +79,13 @@ def test_energy_balance_soc_and_current_limits(veh, cyc, soc0):
 @given(veh=vehicles(), cyc=cycles())
 def test_regen_never_charges_a_full_pack(veh, cyc):
     t, v, _ = cyc
-    # a braking-heavy cycle: drive fast, then brake hard, starting from a full pack
+    # a braking-heavy cycle: drive fast, then brake hard, starting from a full pack (the
+    # speeds reversed with their time steps, so the accelerations stay what cycles() drew)
     v = np.maximum(v, 0.0)
-    r = simulate(veh, t, v[::-1].copy() if v[-1] > v[0] else v, None, soc0=1.0)
+    if v[-1] > v[0]:
+        v = v[::-1].copy()
+        t = np.concatenate(([0.0], np.cumsum(np.diff(t)[::-1])))
+    r = simulate(veh, t, v, None, soc0=1.0)
     assert np.all(r.soc <= 1.0)
     full = np.concatenate(([True], r.soc[:-1] >= 1.0))
     assert np.all(r.battery_current_a[full] >= -1e-9), r.battery_current_a[full].min()

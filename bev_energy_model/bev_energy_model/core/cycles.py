@@ -3,9 +3,16 @@
 CSV format: a header line, then ``time_s,speed_mps[,grade]`` rows.  The optional third
 column is the road grade **in radians** (positive = uphill); its header may be ``grade_rad``
 or ``grade``.  An optional column ``aux_power_w`` (auxiliary load in W) is also accepted.
-Blank lines and lines starting with ``#`` are ignored.  Rows must have strictly increasing,
-finite time, finite non-negative speed, and there must be at least 2 of them; otherwise
-:class:`CycleError` names the file and the line.
+Blank lines and lines starting with ``#`` are ignored; a UTF-8 byte-order mark is skipped.
+Cells are ASCII decimal numbers (``12``, ``-0.5``, ``1e3``; not ``1_0``, non-ASCII digits or
+hex).  The rows must obey the model's input rules (``core/inputs.py``, the same the model node
+applies: finite values, strictly increasing time with steps of at least 1 us, speed in
+[0, 70] m/s, |grade| <= 0.35 rad, aux power in [0, 100] kW, |dv/dt| <= 15 m/s^2) and there must
+be at least 2 of them; otherwise :class:`CycleError` names the file and the line.  A path that
+is a directory or a FIFO is refused as such (never opened); a file above
+:data:`MAX_CSV_BYTES` or with more than ``MAX_SAMPLES`` rows is refused before it is parsed.
+:func:`resample` and :func:`repeat` estimate the size first and refuse a result above
+``MAX_SAMPLES`` (core.inputs) before allocating it.
 
 Shipped cycles (1 Hz, US EPA, 40 CFR 86 App. I, as distributed with NREL FASTSim):
 ``udds``, ``hwfet``, ``us06``.
@@ -13,12 +20,26 @@ Shipped cycles (1 Hz, US EPA, 40 CFR 86 App. I, as distributed with NREL FASTSim
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
+import hashlib
 import math
 from pathlib import Path
+import threading
 from typing import List, Optional, Union
 
 import numpy as np
+
+from .files import read_input_bytes
+from .inputs import (
+    DEFAULT_LIMITS,
+    MAX_SAMPLES,
+    InputError,
+    check_arrays,
+    check_size,
+    estimate_samples,
+    parse_number,
+)
 
 __all__ = [
     'DriveCycle',
@@ -27,6 +48,7 @@ __all__ = [
     'list_cycles',
     'resample',
     'repeat',
+    'prepare',
     'CYCLE_DIR',
 ]
 
@@ -64,46 +86,38 @@ def list_cycles() -> List[str]:
     return sorted(p.stem for p in CYCLE_DIR.glob('*.csv'))
 
 
-#: plausibility bound of a cycle's speed (360 km/h): above it the column is in the wrong unit
-MAX_SPEED_MPS = 100.0
+#: a CSV cycle file larger than this is refused before it is read [bytes] (MAX_SAMPLES rows of
+#: ~100 characters)
+MAX_CSV_BYTES = 100 * MAX_SAMPLES
+
+_HINTS = {
+    'speed_too_high': ' (the speed column is in m/s, not km/h)',
+    'grade_too_large': ' (the grade column is in radians)',
+}
 
 
 def _validate_arrays(where: str, t, v, g=None, a=None, lines=None) -> None:
-    def loc(i):
-        return f'{where}: line {lines[i]}' if lines is not None else f'{where}: row {i}'
-
+    """The model's input rules (core.inputs, DEFAULT_LIMITS) on a whole cycle; CycleError naming
+    the line (or row) of the first sample that breaks one."""
     n = len(t)
     if n < 2:
         raise CycleError(f'{where}: a drive cycle needs at least 2 rows, got {n}')
-    for i in range(n):
-        if not math.isfinite(t[i]):
-            raise CycleError(f'{loc(i)}: time_s is not finite ({t[i]!r})')
-        if not math.isfinite(v[i]):
-            raise CycleError(f'{loc(i)}: speed_mps is not finite ({v[i]!r})')
-        if v[i] < 0:
-            raise CycleError(f'{loc(i)}: speed_mps is negative ({v[i]!r})')
-        if v[i] > MAX_SPEED_MPS:
-            raise CycleError(
-                f'{loc(i)}: speed_mps {v[i]!r} is not a road vehicle speed (> '
-                f'{MAX_SPEED_MPS:g} m/s; the speed column is in m/s, not km/h)'
-            )
-        if g is not None and not math.isfinite(g[i]):
-            raise CycleError(f'{loc(i)}: grade is not finite ({g[i]!r})')
-        if g is not None and abs(g[i]) >= math.pi / 2:
-            raise CycleError(
-                f'{loc(i)}: grade {g[i]!r} rad is not a road grade (|grade| < pi/2; '
-                f'the grade column is in radians)'
-            )
-        if a is not None and not math.isfinite(a[i]):
-            raise CycleError(f'{loc(i)}: aux_power_w is not finite ({a[i]!r})')
-        if i > 0 and not t[i] > t[i - 1]:
-            raise CycleError(
-                f'{loc(i)}: time_s must be strictly increasing ({t[i]!r} after {t[i - 1]!r})'
-            )
+    try:
+        check_arrays(DEFAULT_LIMITS, t, v, g, a)
+    except InputError as exc:
+        k = exc.index
+        loc = f'{where}: line {lines[k]}' if lines is not None else f'{where}: row {k}'
+        detail = exc.detail
+        if exc.reason == 'stamp_not_increasing':
+            detail = f'time_s must be strictly increasing ({t[k]!r} after {t[k - 1]!r})'
+        elif exc.reason in ('accel_too_large', 'dt_too_small'):
+            prev = f'line {lines[k - 1]}' if lines is not None else f'row {k - 1}'
+            detail = f'{detail} (from {prev})'
+        raise CycleError(f'{loc}: {detail}{_HINTS.get(exc.reason, "")}') from None
 
 
 def make_cycle(name: str, time_s, speed_mps, grade_rad=None, aux_power_w=None) -> DriveCycle:
-    """Validated :class:`DriveCycle` from arrays."""
+    """Validated :class:`DriveCycle` from arrays (the rules of core.inputs)."""
     t = np.asarray(time_s, dtype=float)
     v = np.asarray(speed_mps, dtype=float)
     g = (
@@ -118,14 +132,79 @@ def make_cycle(name: str, time_s, speed_mps, grade_rad=None, aux_power_w=None) -
     )
     if t.ndim != 1 or v.shape != t.shape:
         raise CycleError(f'{name}: time_s and speed_mps must be 1-D arrays of equal length')
-    _validate_arrays(
-        name,
-        t.tolist(),
-        v.tolist(),
-        None if g is None else g.tolist(),
-        None if a is None else a.tolist(),
-    )
+    _validate_arrays(name, t, v, g, a)
     return DriveCycle(name, t, v, g, a)
+
+
+_COLUMNS = {
+    'time_s': 't',
+    'speed_mps': 'v',
+    'grade_rad': 'g',
+    'grade': 'g',
+    'aux_power_w': 'a',
+}
+
+
+def _parse(p: Path, data: bytes):
+    """(columns, values per column, line numbers) of a cycle CSV's bytes."""
+    if data.startswith(b'\xef\xbb\xbf'):  # a UTF-8 byte-order mark (Excel's 'CSV UTF-8')
+        data = data[3:]
+    header = None
+    cols = {}
+    vals: List[List[float]] = []
+    lines: List[int] = []
+    number = parse_number
+    for lineno, braw in enumerate(data.splitlines(), start=1):
+        try:
+            raw = braw.decode('utf-8')
+        except UnicodeDecodeError as exc:
+            raise CycleError(
+                f'{p}: line {lineno}: not UTF-8 text (byte {exc.start} of the line): '
+                'not a CSV file'
+            ) from None
+        line = raw.strip()
+        if not line or line.startswith('#'):
+            continue
+        parts = [x.strip() for x in line.split(',')]
+        if header is None:
+            header = [h.lower() for h in parts]
+            for i, h in enumerate(header):
+                key = _COLUMNS.get(h)
+                if key is None:
+                    raise CycleError(
+                        f'{p}: line {lineno}: unknown column {parts[i]!r} (expected '
+                        f'time_s, speed_mps and optionally grade_rad (or grade, in rad), '
+                        f'aux_power_w)'
+                    )
+                if key in cols:
+                    raise CycleError(f"{p}: line {lineno}: duplicate column '{parts[i]}'")
+                cols[key] = i
+            if 't' not in cols or 'v' not in cols:
+                raise CycleError(
+                    f"{p}: line {lineno}: header must contain time_s and speed_mps, got '{line}'"
+                )
+            vals = [[] for _ in header]
+            continue
+        if len(parts) != len(header):
+            raise CycleError(
+                f'{p}: line {lineno}: expected {len(header)} values, got {len(parts)}'
+            )
+        for i, x in enumerate(parts):
+            y = number(x)
+            if y is None:
+                raise CycleError(
+                    f'{p}: line {lineno}: not a number in {line[:80]!r} (cell {x[:40]!r}: '
+                    'ASCII digits with an optional sign, point and exponent)'
+                )
+            vals[i].append(y)
+        lines.append(lineno)
+        if len(lines) > MAX_SAMPLES:
+            raise CycleError(
+                f'{p}: line {lineno}: more than {MAX_SAMPLES:,} rows (the limit of one run)'
+            )
+    if header is None:
+        raise CycleError(f'{p}: empty file (expected a header time_s,speed_mps[,grade_rad])')
+    return cols, vals, lines
 
 
 def load_cycle(name_or_path: Union[str, Path]) -> DriveCycle:
@@ -143,78 +222,45 @@ def load_cycle(name_or_path: Union[str, Path]) -> DriveCycle:
         name = s.lower()
     else:
         name = p.stem
-    if not p.is_file():
-        raise CycleError(f'{p}: drive cycle file not found')
+    data = read_input_bytes(p, 'drive cycle file', MAX_CSV_BYTES, CycleError)
+    key = (str(p.resolve()), name, hashlib.sha256(data).digest())
+    with _cache_lock:
+        hit = _cache.get(key)
+        if hit is not None:
+            _cache.move_to_end(key)
+            return hit
+    cols, vals, lines = _parse(p, data)
+
+    def col(key):
+        if key not in cols:
+            return None
+        x = np.asarray(vals[cols[key]], dtype=float)
+        x.flags.writeable = False  # shared through the cache
+        return x
+
+    t, v, g, a = col('t'), col('v'), col('g'), col('a')
+    _validate_arrays(str(p), t, v, g, a, lines)
+    cyc = DriveCycle(name, t, v, g, a)
+    with _cache_lock:
+        _cache[key] = cyc
+        while len(_cache) > _CACHE_SIZE:
+            _cache.popitem(last=False)
+    return cyc
+
+
+# Parsed cycles by (resolved path, name, SHA-256 of the bytes): one `bev run` loads its cycle in
+# three places (the command's check, the player's parameter check, the player); a 10^6-row file
+# parses in ~2 s, hashing it takes ~20 ms.  The arrays of a cached cycle are read-only.
+_CACHE_SIZE = 8
+_cache: OrderedDict = OrderedDict()
+_cache_lock = threading.Lock()
+
+
+def _check_size(cycle: DriveCycle, n: float, how: str) -> None:
     try:
-        text = p.read_text(encoding='utf-8')
-    except UnicodeDecodeError as exc:
-        line = p.read_bytes()[: exc.start].count(b'\n') + 1
-        raise CycleError(
-            f'{p}: line {line}: not UTF-8 text (byte {exc.start}): not a CSV file'
-        ) from None
-    except OSError as exc:
-        raise CycleError(f'{p}: cannot read: {exc}') from None
-    header = None
-    cols = {}
-    t: List[float] = []
-    v: List[float] = []
-    g: List[float] = []
-    a: List[float] = []
-    lines: List[int] = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith('#'):
-            continue
-        parts = [x.strip() for x in line.split(',')]
-        if header is None:
-            header = [h.lower() for h in parts]
-            for i, h in enumerate(header):
-                key = {
-                    'time_s': 't',
-                    'speed_mps': 'v',
-                    'grade_rad': 'g',
-                    'grade': 'g',
-                    'aux_power_w': 'a',
-                }.get(h)
-                if key is None:
-                    raise CycleError(
-                        f"{p}: line {lineno}: unknown column '{parts[i]}' (expected "
-                        f'time_s, speed_mps and optionally grade_rad (or grade, in rad), '
-                        f'aux_power_w)'
-                    )
-                if key in cols:
-                    raise CycleError(f"{p}: line {lineno}: duplicate column '{parts[i]}'")
-                cols[key] = i
-            if 't' not in cols or 'v' not in cols:
-                raise CycleError(
-                    f"{p}: line {lineno}: header must contain time_s and speed_mps, got '{line}'"
-                )
-            continue
-        if len(parts) != len(header):
-            raise CycleError(
-                f'{p}: line {lineno}: expected {len(header)} values, got {len(parts)}'
-            )
-        try:
-            vals = [float(x) for x in parts]
-        except ValueError:
-            raise CycleError(f"{p}: line {lineno}: not a number in '{line}'") from None
-        t.append(vals[cols['t']])
-        v.append(vals[cols['v']])
-        if 'g' in cols:
-            g.append(vals[cols['g']])
-        if 'a' in cols:
-            a.append(vals[cols['a']])
-        lines.append(lineno)
-    if header is None:
-        raise CycleError(f'{p}: empty file (expected a header time_s,speed_mps[,grade_rad])')
-    _validate_arrays(str(p), t, v, g if 'g' in cols else None, a if 'a' in cols else None, lines)
-    return DriveCycle(
-        name,
-        np.asarray(t),
-        np.asarray(v),
-        np.asarray(g) if 'g' in cols else None,
-        np.asarray(a) if 'a' in cols else None,
-    )
+        check_size(n, f'{cycle.name} ({len(cycle)} rows over {cycle.duration_s:.6g} s) {how}')
+    except InputError as exc:
+        raise CycleError(str(exc)) from None
 
 
 def resample(cycle: DriveCycle, rate_hz: float) -> DriveCycle:
@@ -223,6 +269,7 @@ def resample(cycle: DriveCycle, rate_hz: float) -> DriveCycle:
         raise CycleError(f'{cycle.name}: rate_hz must be > 0, got {rate_hz!r}')
     t0 = float(cycle.time_s[0])
     t1 = float(cycle.time_s[-1])
+    _check_size(cycle, estimate_samples(t1 - t0, rate_hz, len(cycle)), f'at {rate_hz:g} Hz')
     n = int(math.floor((t1 - t0) * rate_hz + 1e-9))
     t = t0 + np.arange(n + 1) / rate_hz
     if t1 - t[-1] > 1e-9:
@@ -244,6 +291,7 @@ def repeat(cycle: DriveCycle, n: int) -> DriveCycle:
         raise CycleError(f'{cycle.name}: repeat count must be >= 1, got {n}')
     if n == 1:
         return cycle
+    _check_size(cycle, float(len(cycle)) * n, f'{n} times')
     t = cycle.time_s - cycle.time_s[0]
     step = float(t[1] - t[0])
     period = float(t[-1]) + step
@@ -255,3 +303,12 @@ def repeat(cycle: DriveCycle, n: int) -> DriveCycle:
     return DriveCycle(
         f'{cycle.name}x{n}', ts, rep(cycle.speed_mps), rep(cycle.grade_rad), rep(cycle.aux_power_w)
     )
+
+
+def prepare(name_or_path: Union[str, Path], rate_hz: float = 0.0, n: int = 1) -> DriveCycle:
+    """The cycle as the cycle player plays it: loaded, resampled to ``rate_hz`` (0: the file's
+    own samples), ``n`` copies back to back; the size is checked before each step allocates."""
+    cyc = load_cycle(name_or_path)
+    if rate_hz:
+        cyc = resample(cyc, rate_hz)
+    return repeat(cyc, n)

@@ -230,18 +230,19 @@ def _row(self, k: int) -> Dict[str, float]:
     return {f: getattr(self, f)[k].item() for f in SIM_FIELDS}
 
 
-def _to_csv(self, path) -> None:
+def _to_csv(self, path, chunk: int = 20000) -> None:
     """Write the per-step fields as CSV: a header of the SIM_FIELDS names (they carry the units),
-    one row per sample; integer fields as integers, the rest with 10 significant digits."""
-    cols = [getattr(self, f).astype(float) for f in SIM_FIELDS]
-    np.savetxt(
-        path,
-        np.column_stack(cols),
-        delimiter=',',
-        fmt=['%d' if f in INT_FIELDS else '%.10g' for f in SIM_FIELDS],
-        header=','.join(SIM_FIELDS),
-        comments='',
-    )
+    one row per sample; integer fields as integers, the rest with 10 significant digits.  Written
+    ``chunk`` rows at a time (a copy of all the columns side by side would take 0.3 kB per
+    sample on top of the result)."""
+    cols = [getattr(self, f) for f in SIM_FIELDS]
+    fmt = ['%d' if f in INT_FIELDS else '%.10g' for f in SIM_FIELDS]
+    n = len(self)
+    with open(path, 'w', encoding='ascii', newline='\n') as fh:
+        fh.write(','.join(SIM_FIELDS) + '\n')
+        for start in range(0, n, chunk):
+            block = np.column_stack([c[start : start + chunk].astype(float) for c in cols])
+            np.savetxt(fh, block, delimiter=',', fmt=fmt)
 
 
 SimResult = make_dataclass(

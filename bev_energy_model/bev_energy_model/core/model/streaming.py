@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from typing import Optional
 
+from ..inputs import DEFAULT_LIMITS, InputError, InputLimits, check_sample
 from ..vehicle import VehicleParams
 from .fields import (
     CUMULATIVE_FIELDS,
@@ -59,12 +60,22 @@ _REGEN_OVERSPEED = LIMIT_REGEN | LIMIT_MOTOR_SPEED
 class StreamingModel:
     """Step-by-step model (plain floats, no numpy in the step).
 
-    The first :meth:`step` after construction or :meth:`reset` is the start row (dt = 0).
-    ``step`` raises ``ValueError`` if time does not increase strictly.
+    The first :meth:`step` after construction, :meth:`reset` or :meth:`restart_clock` is a
+    start row (dt = 0).  ``step`` raises :class:`~bev_energy_model.core.inputs.InputError` (a
+    ValueError; ``reason`` names the rule) for a sample that breaks an input rule of ``limits``
+    (core.inputs: non-finite, negative or too high speed, too large grade, aux power out of
+    range, time not increasing or by less than ``min_dt_s``, |dv/dt| above ``max_accel_mps2``);
+    the state is then unchanged.
     """
 
-    def __init__(self, vehicle: VehicleParams, soc0: Optional[float] = None):
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        soc0: Optional[float] = None,
+        limits: InputLimits = DEFAULT_LIMITS,
+    ):
         self.vehicle = vehicle
+        self.limits = limits
         self._P = _Prep(vehicle)
         self.reset(soc0)
 
@@ -81,6 +92,12 @@ class StreamingModel:
         self._v = 0.0
         self._dist = 0.0
         self._cum = [0.0] * len(CUMULATIVE_FIELDS)
+
+    def restart_clock(self) -> None:
+        """Restart the time base and keep the state (SOC, RC voltage, distance, totals): the next
+        step is a start row (dt = 0).  For a gap in the input that must not be integrated as one
+        step (nobody knows what the vehicle did in it)."""
+        self._t = None
 
     @property
     def soc(self) -> float:
@@ -103,21 +120,16 @@ class StreamingModel:
         t = float(time_s)
         v1 = float(speed_mps)
         th = float(grade_rad) if grade_rad is not None else 0.0
-        if not (math.isfinite(t) and math.isfinite(v1) and math.isfinite(th)):
-            raise ValueError(
-                f'non-finite input: time_s={time_s!r} speed_mps={speed_mps!r} '
-                f'grade_rad={grade_rad!r}'
-            )
-        if v1 < 0.0:
-            raise ValueError(f'speed_mps must be >= 0, got {speed_mps!r}')
+        aux_in = None if aux_power_w is None else float(aux_power_w)
+        t_prev = self._t
+        why = check_sample(
+            self.limits, t, v1, th, aux_in, t_prev, None if t_prev is None else self._v
+        )
+        if why is not None:
+            raise InputError(*why)
         P = self._P
-        aux = P.aux if aux_power_w is None else float(aux_power_w)
-        if self._t is None:
-            dt = 0.0
-        else:
-            dt = t - self._t
-            if not dt > 0.0:
-                raise ValueError(f'time must increase strictly: {t!r} after {self._t!r}')
+        aux = P.aux if aux_in is None else aux_in
+        dt = 0.0 if t_prev is None else t - t_prev
         preg = P.Preg
         if battery_temperature_c is not None and P.rlim is not None:
             tb = float(battery_temperature_c)

@@ -7,7 +7,10 @@ and E, the current follows in closed form, SOC by a cumulative sum and V_rc by
 :class:`_RCFilter`'s closed-form exponential filter - until the states change by < 1e-13 (SOC)
 / 1e-11 V.  When it cannot converge or a SOC-window limit binds (sequential by nature),
 :func:`_simulate_loop` runs the streaming step (:func:`~.streaming._scalar_step`) sample by
-sample instead: both give the same numbers (tests/core/test_streaming.py).
+sample instead - after a vectorized prefix up to where the window binds (the model is causal:
+:func:`_simulate_split`): both give the same numbers (tests/core/test_streaming.py).  The loop
+stores its rows in one flat float buffer (8 bytes per value; a million samples ~0.6 GB peak,
+where a list of tuples took 2 GB).
 
 :func:`_window_tables3` evaluates the OCV and both resistance tables (one union SOC grid) over
 the SOC window of an iteration with shared work and the results of ``Table1D.eval_window``.
@@ -15,11 +18,13 @@ the SOC window of an iteration with shared work and the results of ``Table1D.eva
 
 from __future__ import annotations
 
+from array import array
 import math
-from typing import Optional
+from typing import Optional, Union
 
 import numpy as np
 
+from ..inputs import DEFAULT_LIMITS, InputLimits, check_arrays, check_size
 from ..vehicle import VehicleParams
 from .fields import (
     INT_FIELDS,
@@ -42,7 +47,9 @@ from .streaming import _REGEN_OVERSPEED, _scalar_step
 __all__ = ['simulate']
 
 
-def _as_array(x, n: int, name: str, default: float) -> np.ndarray:
+def _as_array(x, n: int, name: str, default: float, finite: bool = True) -> np.ndarray:
+    """``x`` as n floats (a scalar broadcast, None: ``default``); ``finite``: refuse NaN / inf
+    here (grade and aux power are checked by the input rules instead, which name the sample)."""
     if x is None:
         return np.full(n, default)
     a = np.asarray(x, dtype=float)
@@ -50,7 +57,7 @@ def _as_array(x, n: int, name: str, default: float) -> np.ndarray:
         return np.full(n, float(a))
     if a.shape != (n,):
         raise ValueError(f'{name} must be a scalar or have the same length as time_s ({n})')
-    if not np.all(np.isfinite(a)):
+    if finite and not np.all(np.isfinite(a)):
         raise ValueError(f'{name} must be finite')
     return a
 
@@ -63,8 +70,13 @@ def simulate(
     aux_power_w=None,
     soc0: Optional[float] = None,
     battery_temperature_c=None,
+    limits: InputLimits = DEFAULT_LIMITS,
 ) -> SimResult:
     """Vectorized whole-cycle simulation (see module docstring for conventions).
+
+    The inputs must obey the rules of ``limits`` (core.inputs; the same the streaming step and
+    the model node apply): :class:`~bev_energy_model.core.inputs.InputError` (a ValueError)
+    names the first sample that does not; more than ``MAX_SAMPLES`` samples are refused.
 
     ``battery_temperature_c`` (optional, scalar or one value per sample; the value of
     sample k applies to step k) applies the preset's regen power limit vs battery
@@ -73,22 +85,16 @@ def simulate(
     v = np.asarray(speed_mps, dtype=float)
     if t.ndim != 1 or v.shape != t.shape or t.shape[0] < 1:
         raise ValueError('time_s and speed_mps must be 1-D arrays of the same non-zero length')
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
-        raise ValueError('time_s and speed_mps must be finite')
-    if np.any(v < 0):
-        raise ValueError('speed_mps must be >= 0')
     n = t.shape[0]
+    check_size(n, 'the cycle')
+    P = _prep(vehicle)
+    th = _as_array(grade_rad, n, 'grade_rad', 0.0, finite=False)
+    aux = _as_array(aux_power_w, n, 'aux_power_w', P.aux, finite=False)
+    # the input rules of core.inputs (InputError names the sample and the rule)
+    check_arrays(limits, t, v, th, None if aux_power_w is None else aux)
     dt = np.empty(n)
     dt[0] = 0.0
     np.subtract(t[1:], t[:-1], out=dt[1:])
-    if n > 1 and not np.all(dt[1:] > 0):
-        k = int(np.argmax(~(dt[1:] > 0))) + 1
-        raise ValueError(
-            f'time_s must increase strictly (sample {k}: {t[k]!r} after {t[k - 1]!r})'
-        )
-    P = _prep(vehicle)
-    th = _as_array(grade_rad, n, 'grade_rad', 0.0)
-    aux = _as_array(aux_power_w, n, 'aux_power_w', P.aux)
     s0 = P.soc0 if soc0 is None else float(soc0)
     if not 0.0 <= s0 <= 1.0:
         raise ValueError(f'soc0 must be in [0, 1], got {soc0!r}')
@@ -98,27 +104,90 @@ def simulate(
     else:
         preg = None
     out = _simulate_v(P, t, v, dt, th, aux, s0, preg)
-    if out is None:
-        out = _simulate_loop(P, t, v, dt, th, aux, s0, preg)
+    if not isinstance(out, SimResult):
+        out = _simulate_split(P, t, v, dt, th, aux, s0, preg, out)
     out.vehicle_name = vehicle.name
     return out
 
 
-def _simulate_loop(P: _Prep, t, v, dt, th, aux, s0, preg=None) -> SimResult:
+def _simulate_split(P: _Prep, t, v, dt, th, aux, s0, preg, bind) -> SimResult:
+    """The vectorized path could not solve the whole cycle.  When a SOC-window limit bound at
+    sample ``bind`` (an int; None: another reason), the steps before it do not depend on it
+    (the model is causal): solve a prefix that stays clear of the window with the vectorized
+    path and only the rest with the scalar loop, from the prefix's end state.  Same numbers as
+    the loop alone, within the paths' documented tolerance (tests/core/test_streaming.py)."""
+    n = t.shape[0]
+    for _ in range(3):
+        if not isinstance(bind, int) or bind < 2:
+            break
+        k = bind
+        pre = _simulate_v(
+            P,
+            t[:k],
+            v[:k],
+            dt[:k],
+            th[:k],
+            aux[:k],
+            s0,
+            None if preg is None else preg[:k],
+        )
+        if isinstance(pre, SimResult):
+            soc_end = float(pre.soc[-1])
+            state = (
+                soc_end,
+                float(pre.rc_voltage_v[-1]),
+                (s0 - soc_end) * P.QAs,
+                float(pre.distance_m[-1]),
+                float(v[k - 1]),
+            )
+            rest = _simulate_loop(
+                P,
+                t[k:],
+                v[k:],
+                dt[k:],
+                th[k:],
+                aux[k:],
+                s0,
+                None if preg is None else preg[k:],
+                state,
+            )
+            d = {f: np.concatenate((getattr(pre, f), getattr(rest, f))) for f in SIM_FIELDS}
+            return SimResult(
+                **d, solver=f'{pre.solver} to sample {k}, scalar loop for the {n - k} after'
+            )
+        bind = pre
+    return _simulate_loop(P, t, v, dt, th, aux, s0, preg)
+
+
+#: the vectorized prefix ends where the failed iteration's SOC came this close to the window
+#: (its iterates are not exact: the prefix keeps clear of the limit, and is checked again)
+_PREFIX_MARGIN = 2e-3
+
+
+def _simulate_loop(P: _Prep, t, v, dt, th, aux, s0, preg=None, state=None) -> SimResult:
+    """The scalar step over every sample, from ``state`` = (soc, V_rc, charge drawn [As],
+    distance, previous speed) (None: the start).  The rows go into one flat float buffer (8
+    bytes per value: the step's int fields are exact in a double), then one array per field."""
     tl, vl, dtl, thl, al = t.tolist(), v.tolist(), dt.tolist(), th.tolist(), aux.tolist()
-    pl = [None] * len(tl) if preg is None else preg.tolist()
-    rows = []
-    soc, vrc, q, dist, vprev = s0, 0.0, 0.0, 0.0, 0.0
-    for k in range(len(tl)):
-        vals, soc, vrc, q, dist = _scalar_step(
+    n = len(tl)
+    pl = [None] * n if preg is None else preg.tolist()
+    buf = array('d')
+    put = buf.extend
+    step = _scalar_step
+    soc, vrc, q, dist, vprev = state if state is not None else (s0, 0.0, 0.0, 0.0, 0.0)
+    for k in range(n):
+        vals, soc, vrc, q, dist = step(
             P, vprev, vl[k], dtl[k], thl[k], al[k], soc, vrc, q, tl[k], dist, s0, pl[k]
         )
         vprev = vl[k]
-        rows.append(vals)
-    cols = list(zip(*rows))
-    d = {}
-    for f, c in zip(SIM_FIELDS, cols):
-        d[f] = np.asarray(c, dtype=np.int64 if f in INT_FIELDS else float)
+        put(vals)
+    nf = len(SIM_FIELDS)
+    rows = np.frombuffer(buf, dtype=float).reshape(n, nf) if n else np.empty((0, nf))
+    d = {
+        f: rows[:, j].astype(np.int64 if f in INT_FIELDS else float)
+        for j, f in enumerate(SIM_FIELDS)
+    }
+    del rows, buf
     return SimResult(**d, solver='scalar loop')
 
 
@@ -198,8 +267,11 @@ def _window_tables3(tabs, x: np.ndarray, lo: float, hi: float):
     return outs
 
 
-def _simulate_v(P: _Prep, t, v, dt, th, aux_req, s0, preg=None) -> Optional[SimResult]:
-    # Called by simulate() only: dt[0] == 0 and dt[k] > 0 for k >= 1 (validated there).
+def _simulate_v(P: _Prep, t, v, dt, th, aux_req, s0, preg=None) -> Union[SimResult, int, None]:
+    """The whole arrays at once, or, when that cannot be done: where the SOC window binds (an
+    int: the first sample whose SOC in the failed iteration came within _PREFIX_MARGIN of it),
+    None for any other reason (no convergence, a non-physical state).  Called by simulate()
+    only: dt[0] == 0 and dt[k] > 0 for k >= 1 (validated there)."""
     n = t.shape[0]
     v0 = np.empty(n)
     v0[0] = v[0]
@@ -348,7 +420,9 @@ def _simulate_v(P: _Prep, t, v, dt, th, aux_req, s0, preg=None) -> Optional[SimR
         smin = float(soc.min())
         smax = float(soc.max())
         if smin < P.soc_min or smax > P.soc_max:
-            return None  # the SOC window binds: sequential by nature -> scalar loop
+            # the SOC window binds: sequential by nature -> the scalar loop from about here
+            out = (soc < P.soc_min + _PREFIX_MARGIN) | (soc > P.soc_max - _PREFIX_MARGIN)
+            return int(np.argmax(out)) if out.any() else 0
         vrc = rc.apply(I)
         # change of the states since the previous iteration (= input vs output states)
         if soc_old is not None:

@@ -11,15 +11,16 @@ from bev_energy_model.core import vehicle as vehmod
 
 @pytest.fixture
 def parses(monkeypatch):
-    """The files yaml.safe_load parsed (as a list of their first lines)."""
+    """The files the preset loader's YAML parser (core/safe_yaml.py) parsed (as a list of their
+    first lines)."""
     seen = []
-    real = vehmod.yaml.safe_load
+    real = vehmod.safe_yaml.parse
 
-    def counting(text):
+    def counting(text, *a, **kw):
         seen.append(text.splitlines()[0] if text else '')
-        return real(text)
+        return real(text, *a, **kw)
 
-    monkeypatch.setattr(vehmod.yaml, 'safe_load', counting)
+    monkeypatch.setattr(vehmod.safe_yaml, 'parse', counting)
     monkeypatch.setattr(vehmod, '_cache', type(vehmod._cache)())  # start empty
     return seen
 

@@ -118,9 +118,11 @@ def parse(value) -> List[Dict[str, Any]]:
     if value is None or value == '':
         return []
     if isinstance(value, str):
-        try:
-            value = yaml.safe_load(value)
-        except yaml.YAMLError:
+        from bev_energy_model.core import safe_yaml
+
+        try:  # bounded in alias expansion (it comes from a bag's metadata.yaml)
+            value, _ = safe_yaml.parse(value, yaml12=False)
+        except (yaml.YAMLError, safe_yaml.YamlError):
             return []
     if not isinstance(value, list):
         return []

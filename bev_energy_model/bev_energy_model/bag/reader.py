@@ -106,10 +106,15 @@ def find_mcap(path: Union[str, os.PathLike]) -> Path:
 
 def read_metadata(folder: Union[str, os.PathLike]) -> Dict[str, Any]:
     """``metadata.yaml`` -> the rosbag2_bagfile_information mapping; BagError when unreadable."""
+    from bev_energy_model.core import safe_yaml
+    from bev_energy_model.core.files import read_input_bytes
+
     path = Path(folder) / 'metadata.yaml'
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        # a regular file (a FIFO would block), bounded in size and alias expansion (core)
+        text = read_input_bytes(path, 'bag metadata file', 16 << 20, BagError).decode('utf-8')
+        data, _ = safe_yaml.parse(text, yaml12=False)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, safe_yaml.YamlError) as exc:
         raise BagError(f'{path}: unreadable metadata ({_one_line(exc)})') from None
     if not isinstance(data, dict) or not isinstance(data.get('rosbag2_bagfile_information'), dict):
         raise BagError(f'{path}: not a rosbag2 metadata file')

@@ -13,6 +13,13 @@ keys, wrong types, out-of-range values (the ranges are wide but catch wrong unit
 mass of 1.2 in ``mass_kg`` or a speed in rpm in ``motor_max_speed_radps``), tables that are
 not monotonic in SOC, efficiencies outside (0, 1].
 
+Reading (``core/safe_yaml.py``): a path that is a directory or a FIFO is refused as such (never
+opened), a file above :data:`MAX_PRESET_BYTES` (1 MiB) before it is read; the YAML document may
+expand to at most ``safe_yaml.MAX_NODES`` values (an alias bomb is refused before any object is
+built), a key named twice in one mapping is refused with both lines, and plain scalars are YAML
+1.2's (``mass_kg: 1e3`` is the number 1000; ``1_000``, ``1:20`` and non-ASCII digits are not
+numbers).  Error messages show at most 60 characters of a value.
+
 Parsed once per content: :func:`load_vehicle` keeps the VehicleParams it built (the last
 ``_CACHE_SIZE`` presets), keyed by the resolved path of the file and the name it was given by,
 with a content hash (SHA-256) of every file it read (the file and its ``extends`` chain).  The
@@ -29,17 +36,25 @@ from collections import OrderedDict
 import difflib
 import hashlib
 import math
+import os
 from pathlib import Path
+import stat
 import threading
 from typing import Any, Dict, List, Optional, Tuple, Union
 
 import yaml
 
+from . import safe_yaml
+from .files import kind_of, read_input_bytes
 from .vehicle_params import PresetError, VehicleParams
 
 __all__ = ['VehicleParams', 'PresetError', 'load_vehicle', 'list_presets', 'PRESET_DIR']
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / 'presets'
+
+#: a preset file larger than this is refused before it is read [bytes] (the shipped ones are
+#: 3-15 kB); its YAML may expand to at most safe_yaml.MAX_NODES values (aliases)
+MAX_PRESET_BYTES = 1 << 20
 
 
 # ----------------------------------------------------------------------------------------
@@ -138,8 +153,14 @@ def _resolve(name_or_path: Union[str, Path], base: Optional[Path] = None) -> Pat
         )
     if not p.is_absolute() and base is not None:
         p = base / p
-    if not p.is_file():
-        raise PresetError(f'{p}: vehicle preset file not found')
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise PresetError(f'{p}: vehicle preset file not found') from None
+    except OSError as exc:
+        raise PresetError(f'{p}: cannot read: {exc.strerror or exc}') from None
+    if not stat.S_ISREG(st.st_mode):  # a directory, a FIFO (never opened: it would block) ...
+        raise PresetError(f'{p}: is {kind_of(st.st_mode)}, not a vehicle preset file')
     return p
 
 
@@ -153,19 +174,6 @@ def _yaml_error(path: Path, exc: Exception) -> PresetError:
     return PresetError(f'{where}: not valid YAML ({what or type(exc).__name__})')
 
 
-def _key_lines(text: str) -> Dict[Any, int]:
-    """Line (1-based) of each top-level key, for error messages."""
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError:
-        return {}
-    if not isinstance(node, yaml.MappingNode):
-        return {}
-    return {
-        k.value: k.start_mark.line + 1 for k, _ in node.value if isinstance(k, yaml.ScalarNode)
-    }
-
-
 class _Doc(dict):
     """A preset file's mapping, with the line of each top-level key (``lines``)."""
 
@@ -173,8 +181,10 @@ class _Doc(dict):
 
 
 def _read_text(path: Path) -> str:
-    with open(path, encoding='utf-8') as fh:
-        return fh.read()
+    """The text of a preset file (a regular file of at most MAX_PRESET_BYTES, UTF-8)."""
+    return read_input_bytes(path, 'vehicle preset file', MAX_PRESET_BYTES, PresetError).decode(
+        'utf-8'
+    )
 
 
 def _digest(text: str) -> bytes:
@@ -187,7 +197,11 @@ def _read_yaml(path: Path, files: Optional[List[Tuple[Path, bytes]]] = None) -> 
         text = _read_text(path)
         if files is not None:
             files.append((path.resolve(), _digest(text)))
-        data = yaml.safe_load(text)
+        # bounded (size, alias expansion), duplicate keys refused, YAML 1.2 numbers (1e3)
+        data, lines = safe_yaml.parse(text)
+    except safe_yaml.YamlError as exc:
+        where = f'{path}: line {exc.line}' if exc.line else f'{path}'
+        raise PresetError(f'{where}: {exc}') from None
     except yaml.YAMLError as exc:
         raise _yaml_error(path, exc) from None
     except UnicodeDecodeError as exc:
@@ -196,7 +210,6 @@ def _read_yaml(path: Path, files: Optional[List[Tuple[Path, bytes]]] = None) -> 
         raise PresetError(f'{path}: cannot read: {exc}') from None
     except (ValueError, TypeError, RecursionError) as exc:  # e.g. a timestamp out of range
         raise PresetError(f'{path}: not valid YAML ({type(exc).__name__}: {exc})') from None
-    lines = _key_lines(text)
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -243,22 +256,40 @@ def _is_num(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _short(v: Any, n: int = 60) -> str:
+    """repr of a value for an error message, cut to ``n`` characters (a table or a string of
+    any size must not flood the message)."""
+    if isinstance(v, (list, dict)):
+        return f'a {type(v).__name__} of {len(v)} items'
+    r = repr(v)
+    return r if len(r) <= n else r[: n - 3] + '...'
+
+
 def _check_number(
     where: str, key: str, v: Any, lo: float, hi: float, unit: str, kind: str
 ) -> float:
     if not _is_num(v):
+        hint = ''
+        if isinstance(v, str):
+            hint = (
+                ' (a number in YAML 1.2 form: ASCII digits, optional sign, point and exponent, '
+                'e.g. 1500, 1.5e3; no 1_000 or non-ASCII digits)'
+            )
         raise PresetError(
-            f"{where}: key '{key}' must be a number ({unit}), got {type(v).__name__} {v!r}"
+            f"{where}: key '{key}' must be a number ({unit}), got {type(v).__name__} "
+            f'{_short(v)}{hint}'
         )
     x = float(v)
     if not math.isfinite(x):
-        raise PresetError(f"{where}: key '{key}' must be finite, got {v!r}")
+        raise PresetError(f"{where}: key '{key}' must be finite, got {_short(v)}")
     if kind in ('open01', 'eff', 'eff2d'):
         if not 0.0 < x <= 1.0:
-            raise PresetError(f"{where}: key '{key}' = {v!r} must be an efficiency in (0, 1]")
+            raise PresetError(
+                f"{where}: key '{key}' = {_short(v)} must be an efficiency in (0, 1]"
+            )
     elif not lo <= x <= hi:
         raise PresetError(
-            f"{where}: key '{key}' = {v!r} is out of range [{lo:g}, {hi:g}] {unit} "
+            f"{where}: key '{key}' = {_short(v)} is out of range [{lo:g}, {hi:g}] {unit} "
             f'(check the unit: the key name gives it)'
         )
     return x
@@ -293,9 +324,9 @@ def _check_table(where: str, key: str, v: Any) -> Dict[str, Any]:
         raise PresetError(f"{where}: key '{key}' must be a mapping with keys {', '.join(spec)}")
     for sk in v:
         if sk not in spec:
-            hint = difflib.get_close_matches(str(sk), list(spec), n=1)
+            hint = difflib.get_close_matches(str(sk)[:100], list(spec), n=1)
             raise PresetError(
-                f"{where}: unknown key '{key}.{sk}'"
+                f'{where}: unknown key {_short(f"{key}.{sk}")}'
                 + (f" (did you mean '{key}.{hint[0]}'?)" if hint else '')
             )
     out: Dict[str, Any] = {}
@@ -346,9 +377,9 @@ def _validate(
 
     for k in raw:
         if k not in _KNOWN:
-            hint = difflib.get_close_matches(str(k), sorted(_KNOWN), n=1, cutoff=0.5)
+            hint = difflib.get_close_matches(str(k)[:100], sorted(_KNOWN), n=1, cutoff=0.5)
             raise PresetError(
-                f"{where(k)}: unknown key '{k}'"
+                f'{where(k)}: unknown key {_short(k)}'
                 + (f" (did you mean '{hint[0]}'?)" if hint else '')
                 + ' - keys carry their SI unit in the name'
             )
@@ -369,13 +400,13 @@ def _validate(
     if model not in _CHOICES['motor_efficiency_model']:
         raise PresetError(
             f"{where('motor_efficiency_model')}: key 'motor_efficiency_model' must be "
-            f'one of {", ".join(_CHOICES["motor_efficiency_model"])}, got {model!r}'
+            f'one of {", ".join(_CHOICES["motor_efficiency_model"])}, got {_short(model)}'
         )
     loss_model = raw.get('motor_loss_model', 'efficiency')
     if loss_model not in _CHOICES['motor_loss_model']:
         raise PresetError(
             f"{where('motor_loss_model')}: key 'motor_loss_model' must be one of "
-            f'{", ".join(_CHOICES["motor_loss_model"])}, got {loss_model!r}'
+            f'{", ".join(_CHOICES["motor_loss_model"])}, got {_short(loss_model)}'
         )
     tabs: Dict[str, Any] = {}
     needed = ['ocv_table', 'r_discharge_table', 'r_charge_table']
@@ -510,7 +541,7 @@ def _unchanged(files: Tuple[Tuple[Path, bytes], ...]) -> bool:
         try:
             if _digest(_read_text(f)) != digest:
                 return False
-        except (OSError, UnicodeDecodeError):
+        except (OSError, UnicodeDecodeError, PresetError):
             return False
     return True
 

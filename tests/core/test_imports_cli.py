@@ -37,7 +37,10 @@ def _run(argv):
     parser = argparse.ArgumentParser(prog='bev')
     sub = parser.add_subparsers(dest='command')
     simcmd.register(sub)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # an option argparse refused (commands/argtypes.py)
+        return exc.code
     return args.func(args)
 
 
@@ -93,7 +96,8 @@ def test_simulate_command_bad_inputs(tmp_path, capsys, argv, frag):
     rc = _run(['simulate', *argv, '--out', str(tmp_path / 'o')])
     assert rc == 2
     err = capsys.readouterr().err
-    assert frag in err and 'Traceback' not in err and len(err.strip().splitlines()) == 1
+    errors = [ln for ln in err.splitlines() if 'error:' in ln]  # (argparse adds its usage)
+    assert len(errors) == 1 and frag in errors[0] and 'Traceback' not in err, err
 
 
 def test_simulate_command_bad_csv(tmp_path, capsys):

@@ -12,6 +12,8 @@ import argparse
 import math
 import sys
 
+from bev_energy_model.commands import argtypes
+
 HELP = 'convert a TUM BMW i3 trip CSV into a bag (drive samples, battery, temperatures, BMS SoC)'
 
 
@@ -21,7 +23,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, metavar='BAG', help='bag folder to create')
     p.add_argument(
         '--base-load-w',
-        type=float,
+        type=argtypes.aux_power_w,
         default=None,
         metavar='W',
         help='constant low-voltage base load added to the HVAC power (default 430 W)',

@@ -33,7 +33,16 @@ def parse_value(text: str) -> Any:
         return text
     if value is None:
         return text
-    if isinstance(value, (bool, int, float, str)):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        # a number only in the plain form (core.inputs): YAML 1.1 also reads '1_0' as 10, '1:20'
+        # as 80 and '0o17' / '017' as octal, which ros2 param (YAML 1.2) does not
+        from bev_energy_model.core.inputs import parse_number
+
+        plain = text.strip()
+        if parse_number(plain) is None:
+            return text
+        return float(plain) if isinstance(value, float) else int(plain)
+    if isinstance(value, (bool, str)):
         return value
     return text
 
@@ -94,13 +103,18 @@ def resolve_overrides(overrides: Overrides, nodes: Iterable[str]) -> Overrides:
         for k, v in params.items():
             d = decl[node][k]
             if isinstance(d, float) and not isinstance(v, bool) and isinstance(v, (int, str)):
-                try:  # 8 -> 8.0; '1e3' (YAML 1.1 reads it as a string) -> 1000.0
-                    params[k] = float(v)
-                except (OverflowError, ValueError):
-                    if isinstance(v, int):
-                        raise StartupError(
-                            f'{node}:{k}: {v} is out of the floating-point range'
-                        ) from None
+                # 8 -> 8.0; '1e3' (YAML 1.1 reads it as a string) -> 1000.0; not '1_0' or
+                # non-ASCII digits (Python's float() reads those): the node refuses the string
+                from bev_energy_model.core.inputs import parse_number
+
+                try:
+                    x = float(v) if isinstance(v, int) else parse_number(v.strip())
+                except OverflowError:
+                    raise StartupError(
+                        f'{node}:{k}: {v} is out of the floating-point range'
+                    ) from None
+                if x is not None:
+                    params[k] = x
     return out
 
 

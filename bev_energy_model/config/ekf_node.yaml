@@ -59,6 +59,8 @@ soc_ekf:
     current_margin_a: 200.0
     # drive samples faster than this are ignored for the distance [m/s] (range 1.0 .. 200.0). Can be changed at run time.
     max_speed_mps: 70.0
+    # a stamp more than this after the last restarts the time base (of the filter: the estimate is kept; of the distance: the gap adds none) [s] (range 0.001 .. 1000000000.0). Can be changed at run time.
+    max_gap_s: 60.0
     # /diagnostics WARN when the NIS window mean exceeds this (about 1 when the filter is consistent) [1] (range 0.0 .. 1000.0). Can be changed at run time.
     diag_warn_nis: 3.0
     # /diagnostics ERROR when the NIS window mean exceeds this [1] (range 0.0 .. 1000.0). Can be changed at run time.

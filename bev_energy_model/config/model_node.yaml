@@ -17,6 +17,8 @@ energy_model:
     max_grade_rad: 0.35
     # a stamp this much earlier than the last resets the model [s] (range 0.0 .. 1000000.0). Can be changed at run time.
     time_jump_reset_s: 1.0
+    # a stamp more than this after the last restarts the time base: the gap is not integrated, SOC and totals are kept [s] (range 0.001 .. 1000000000.0). Can be changed at run time.
+    max_gap_s: 60.0
     # publish energy_totals every N accepted samples (range 1 .. 1000000). Can be changed at run time.
     totals_every_n: 1
     # queue depth of the data topics (range 1 .. 1000000). Read-only after start.

@@ -35,6 +35,8 @@ pack_sim:
     qos_depth: 1000
     # a stamp this much earlier than the last restarts the time base (the truth state is kept) [s] (range 0.0 .. 1000000.0). Can be changed at run time.
     time_jump_reset_s: 1.0
+    # a stamp more than this after the last restarts the time base (the truth state is kept; the gap is not integrated) [s] (range 0.001 .. 1000000000.0). Can be changed at run time.
+    max_gap_s: 60.0
     # period of the /diagnostics report (also sent at once when the level changes) [s] (range 0.1 .. 60.0). Read-only after start.
     diag_period_s: 1.0
     # /diagnostics WARN when rejected / received inputs over the last two periods exceed this [1] (range 0.0 .. 1.0). Can be changed at run time.

@@ -274,11 +274,12 @@ def test_ekf_voltage_margin_is_a_parameter(rig):
 
 
 def test_ekf_integrates_over_a_gap_and_survives_a_burst(rig):
-    """A gap of missing seconds is one prediction over the whole interval: with a constant
-    current (voltage unknown: predict only) the SOC equals coulomb counting over the time."""
+    """A gap of missing seconds (up to max_gap_s) is one prediction over the whole interval:
+    with a constant current (voltage unknown: predict only) the SOC equals coulomb counting over
+    the time.  (Beyond max_gap_s the time base restarts: tests/robustness/test_time_gaps.py.)"""
     from bev_energy_model.core.ekf import SocEkf
 
-    node, pub = _ekf(rig, soc0=0.9)
+    node, pub = _ekf(rig, soc0=0.9, max_gap_s=3600.0)
     times = [float(t) for t in range(1001) if not 100 < t < 700]  # 10 min missing
     for t in times:
         pub.publish(battery(t, NAN, 50.0))

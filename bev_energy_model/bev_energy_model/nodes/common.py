@@ -2,8 +2,8 @@
 
 The nodes are thin wrappers around ``bev_energy_model.core``; everything here is ROS glue.
 Parameters that several nodes declare are specified once here (``vehicle_param``,
-``soc0_param``, ``qos_depth_param``, ``time_jump_reset_param``, the ``check_vehicle``
-validator); each node passes the description of what the value does in it.
+``soc0_param``, ``qos_depth_param``, ``time_jump_reset_param``, ``max_gap_param``, the
+``check_vehicle`` validator); each node passes the description of what the value does in it.
 """
 
 from __future__ import annotations
@@ -215,6 +215,23 @@ def time_jump_reset_param(effect: str) -> Param:
     )
 
 
+def max_gap_param(effect: str) -> Param:
+    """``max_gap_s``: how far forward a stamp may jump and still be integrated as one step (a
+    gap of missing samples); a longer jump (a paused log, a clock jump, 10^6 s of nothing)
+    ``effect`` instead - a time-base restart, counted and reported like a jump back.  Default
+    ``core.inputs.MAX_GAP_S`` in every node that has it (model, pack simulator, EKF)."""
+    from bev_energy_model.core.inputs import MAX_GAP_S
+
+    return Param(
+        'max_gap_s',
+        MAX_GAP_S,
+        f'a stamp more than this after the last {effect}',
+        's',
+        lo=1e-3,
+        hi=1e9,
+    )
+
+
 class ParamSet:
     """Declares a node's parameters with descriptors and validates every later change in an
     on-set callback.  The callback judges only the parameters this set owns and accepts the
@@ -288,6 +305,8 @@ def guarded(node, counters: Counters, fn: Callable) -> Callable:
         try:
             return fn(*args, **kwargs)
         except Exception as exc:  # noqa: BLE001 - last line of defence, counted and logged
+            if not node.context.ok():
+                return None  # Ctrl-C shut the context down under the callback: not a fault
             counters.bump('callback_exception')
             node.get_logger().error(
                 f'{fn.__name__} failed ({type(exc).__name__}: {exc}); message dropped\n'

@@ -30,15 +30,18 @@ Input rules (counted by reason in ``counters``, logged (throttled), reported in 
                                           invalid measurement, predict with the current only
     ``stamp_not_increasing``              a stamp before the last step's, or the same stamp as
                                           the last measurement (a duplicate): rejected
-  A stamp more than 1 s before the last step's (sim time jumped back, a bag looped) restarts
-  the time base (that step has dt = 0; the estimate is kept: the pack did not change) and says
-  so (a warning, ``time_base_restarts`` in /diagnostics).  A gap (missing samples) is one
+  A stamp more than 1 s before the last step's (sim time jumped back, a bag looped) or more
+  than ``max_gap_s`` (default 60 s, core.inputs.MAX_GAP_S) after it (a gap that must not be one
+  prediction: a stamp jumping forward 10^6 s would drain the SOC) restarts the time base (that
+  step has dt = 0; the estimate is kept: the pack did not change) and says so (a warning,
+  ``time_base_restarts`` in /diagnostics).  A gap (missing samples) is one
   prediction over the whole interval with the current of the sample that ends it; beyond
   ``measurement_timeout_s`` the model current fills the gap when powertrain_state arrives.
   A rejected measurement publishes no soc_estimate.
   drive_sample: ``drive_sample_invalid`` (non-finite, negative or above max_speed_mps speed) and
   ``drive_sample_stamp_not_increasing`` are ignored for the distance; a stamp more than 1 s
-  back restarts the distance history.
+  back or more than ``max_gap_s`` ahead restarts the distance history (the gap adds no
+  distance; ``distance_restarts`` in /diagnostics).
 
 Diagnostics (/diagnostics, see nodes/diagnostics.py): rates of pack/battery_state in and
 soc_estimate out, rejections by reason, ``nis_window_mean`` (WARN above diag_warn_nis, ERROR
@@ -145,6 +148,7 @@ class EkfNode(Node):
         self.received = 0
         self.published = 0
         self.time_resets = 0
+        self.distance_restarts = 0
         self._reinit_seen = 0
         self._clear()
         self.diag = NodeDiagnostics(
@@ -159,7 +163,11 @@ class EkfNode(Node):
         p = self.params
         out = self.last
         problems = []
-        values = {'steps': self.steps, 'time_base_restarts': self.time_resets}
+        values = {
+            'steps': self.steps,
+            'time_base_restarts': self.time_resets,
+            'distance_restarts': self.distance_restarts,
+        }
         if out is not None:
             nis = out.nis_window_mean
             if nis > p['diag_error_nis']:
@@ -232,22 +240,29 @@ class EkfNode(Node):
             dt = t - self._drive_t
             if dt <= 0:
                 if dt < -1.0:  # the source restarted its time: restart the integral
-                    self._drive_t = t
-                    self._drive_v = v
-                    self._hist_t.clear()
-                    self._hist_d.clear()
-                    self._hist_t.append(t)
-                    self._hist_d.append(self.distance_m)
-                    return
+                    return self._restart_distance(t, v)
                 return self._reject(
                     'drive_sample_stamp_not_increasing',
                     f'drive sample ignored: stamp {t:.9f} after {self._drive_t:.9f}',
                 )
+            if dt > self.params['max_gap_s']:  # a gap that adds no distance
+                return self._restart_distance(t, v)
             self.distance_m += 0.5 * (v + self._drive_v) * dt
         self._drive_t, self._drive_v = t, v
         self._hist_t.append(t)
         self._hist_d.append(self.distance_m)
         self._flush_ranges()
+
+    def _restart_distance(self, t: float, v: float) -> None:
+        """Restart the distance integral at (t, v): the time base of the drive samples jumped
+        (back, or forward by more than max_gap_s); the distance so far is kept."""
+        self.distance_restarts += 1
+        self._drive_t = t
+        self._drive_v = v
+        self._hist_t.clear()
+        self._hist_d.clear()
+        self._hist_t.append(t)
+        self._hist_d.append(self.distance_m)
 
     def _distance_at(self, t: float) -> Optional[float]:
         """Distance at stamp t, interpolated between the drive samples around it; None while
@@ -373,6 +388,14 @@ class EkfNode(Node):
                         f'measurement stamp {t:.9f} before the last step {self._t:.9f}',
                     )
                     return False
+            elif dt > self.params['max_gap_s']:  # forward gap: not one prediction over it
+                self.get_logger().warn(
+                    f'stamp gap of {dt:.6g} s > max_gap_s {self.params["max_gap_s"]:g} s: '
+                    'restarting the time base (estimate kept)'
+                )
+                self.time_resets += 1
+                dt = 0.0
+                self.diag.poke()
         out = self.ekf.step(
             dt, current_a, voltage_v, current_measured=measured, temperature_c=temperature_c
         )

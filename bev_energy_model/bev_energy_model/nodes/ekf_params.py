@@ -9,8 +9,15 @@ generator and the launch checks look.  Defaults of the filter and the range come
 from __future__ import annotations
 
 from bev_energy_model.core.ekf import EkfConfig
+from bev_energy_model.core.inputs import DEFAULT_LIMITS
 from bev_energy_model.core.range_estimator import RangeConfig
-from bev_energy_model.nodes.common import Param, qos_depth_param, soc0_param, vehicle_param
+from bev_energy_model.nodes.common import (
+    Param,
+    max_gap_param,
+    qos_depth_param,
+    soc0_param,
+    vehicle_param,
+)
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS
 
 _D = EkfConfig()
@@ -217,11 +224,15 @@ PARAMS = [
     ),
     Param(
         'max_speed_mps',
-        70.0,
+        DEFAULT_LIMITS.max_speed_mps,
         'drive samples faster than this are ignored for the distance',
         'm/s',
         lo=1.0,
         hi=200.0,
+    ),
+    max_gap_param(
+        'restarts the time base (of the filter: the estimate is kept; of the distance: the gap '
+        'adds none)'
     ),
     Param(
         'diag_warn_nis',

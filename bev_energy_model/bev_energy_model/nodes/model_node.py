@@ -14,22 +14,36 @@ Topics
 Service
   ~/reset               std_srvs/Trigger           model back to soc0, totals to zero
 
-Input rules (a rejected sample is counted by reason, logged (throttled) and not published):
-  non-finite speed / grade / aux power, negative speed, speed above max_speed_mps,
-  |grade| above max_grade_rad, aux power < 0, an implied acceleration above max_accel_mps2,
-  a duplicate or slightly earlier stamp.  A stamp more than time_jump_reset_s earlier than the
-  last one (a bag looped, sim time restarted) resets the model cleanly and says so (a warning
-  in the log, ``resets`` / ``last_reset`` in /diagnostics; the state after it has dt_s = 0).
-  A gap (missing samples) is one step over the whole interval: the energy is integrated over it
-  with the mean speed of its two ends (exact for constant speed or constant acceleration), the
-  acceleration check uses the whole interval.
+Input rules (a rejected sample is counted by reason, logged (throttled) and not published): the
+rules of ``core/inputs.py``, the same the cycle loader and ``simulate`` apply, with this node's
+``max_speed_mps`` / ``max_grade_rad`` / ``max_accel_mps2`` (defaults: core.inputs.DEFAULT_LIMITS):
+non-finite speed / grade / aux power, negative speed, speed above max_speed_mps, |grade| above
+max_grade_rad, aux power < 0 or above 100 kW, an implied acceleration above max_accel_mps2, a
+duplicate or slightly earlier stamp, a step shorter than 1 us.
+
+Time base: a stamp more than ``time_jump_reset_s`` earlier than the last one (a bag looped, sim
+time restarted) resets the model cleanly (SOC back to soc0, totals to zero) and says so (a
+warning in the log, ``resets`` / ``last_reset`` in /diagnostics; the state after it has dt_s =
+0).  A stamp more than ``max_gap_s`` (default 60 s, core.inputs.MAX_GAP_S) after the last one is
+a time-base restart too: the gap is not integrated (nobody knows what the vehicle did in it: a
+stamp jumping forward 10^6 s must not add 10,000 km), the state (SOC, totals) is kept, the
+sample after it is a start row (dt_s = 0, which the pack simulator follows), and the node says
+so (a warning, ``time_base_restarts`` / ``last_time_base_restart`` in /diagnostics; the totals'
+``duration_s`` leaves the gap out).  A shorter gap (missing samples) is one step over the whole
+interval: the energy is integrated over it with the mean speed of its two ends (exact for
+constant speed or constant acceleration), the acceleration check uses the whole interval.
+
+Counts (read by the in-process pipeline's summary): ``received`` = ``accepted`` + ``rejected``
+(by reason in ``counters``) + ``failed`` (a callback exception); ``resets`` with the totals of
+each finished segment in ``segments`` (why it ended, distance, battery energy, duration).
 
 Diagnostics (/diagnostics, see nodes/diagnostics.py): rates of drive_sample in and
-powertrain_state out, rejections by reason (the names above: non_finite, negative_speed,
-speed_too_high, grade_too_large, negative_aux_power, accel_too_large, stamp_not_increasing),
-``limits_last_period`` (the PowertrainState LIMIT_* bits seen since the last report, by their
-core names: bev_energy_model.core.model.LIMITS),
-``resets``, ``last_reset``, ``soc``.  Levels by the diag_* parameters.
+powertrain_state out, rejections by reason (core.inputs.REASONS: non_finite, negative_speed,
+speed_too_high, grade_too_large, negative_aux_power, aux_power_too_high, accel_too_large,
+stamp_not_increasing, dt_too_small; and non_finite_output), ``limits_last_period`` (the
+PowertrainState LIMIT_* bits seen since the last report, by their core names:
+bev_energy_model.core.model.LIMITS), ``resets``, ``last_reset``, ``time_base_restarts``,
+``last_time_base_restart``, ``soc``.  Levels by the diag_* parameters.
 """
 
 from __future__ import annotations
@@ -41,6 +55,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
+from bev_energy_model.core.inputs import DEFAULT_LIMITS, InputError, InputLimits, check_sample
 from bev_energy_model.core.model import StreamingModel, limit_names
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.common import (
@@ -52,6 +67,7 @@ from bev_energy_model.nodes.common import (
     data_qos,
     float_fields,
     guarded,
+    max_gap_param,
     qos_depth_param,
     run_node,
     soc0_param,
@@ -69,19 +85,32 @@ PARAMS = [
         read_only=False,
     ),
     soc0_param('model SOC'),
-    Param('max_speed_mps', 70.0, 'samples faster than this are rejected', 'm/s', lo=1.0, hi=200.0),
+    Param(
+        'max_speed_mps',
+        DEFAULT_LIMITS.max_speed_mps,
+        'samples faster than this are rejected',
+        'm/s',
+        lo=1.0,
+        hi=200.0,
+    ),
     Param(
         'max_accel_mps2',
-        15.0,
+        DEFAULT_LIMITS.max_accel_mps2,
         'samples implying a larger |acceleration| are rejected',
         'm/s^2',
         lo=0.5,
         hi=100.0,
     ),
     Param(
-        'max_grade_rad', 0.35, 'samples with a larger |grade| are rejected', 'rad', lo=0.0, hi=1.0
+        'max_grade_rad',
+        DEFAULT_LIMITS.max_grade_rad,
+        'samples with a larger |grade| are rejected',
+        'rad',
+        lo=0.0,
+        hi=1.0,
     ),
     time_jump_reset_param('resets the model'),
+    max_gap_param('restarts the time base: the gap is not integrated, SOC and totals are kept'),
     Param('totals_every_n', 1, 'publish energy_totals every N accepted samples', lo=1, hi=1000000),
     qos_depth_param(),
 ] + DIAG_PARAMS
@@ -101,7 +130,7 @@ class ModelNode(Node):
             self.vehicle = load_vehicle(self.params['vehicle'])
         except (PresetError, OSError) as exc:
             raise StartupError(str(exc)) from None
-        self.model = StreamingModel(self.vehicle, soc0=self._soc0())
+        self.model = StreamingModel(self.vehicle, soc0=self._soc0(), limits=self._limits())
         qos = data_qos(self.params['qos_depth'])
         self._state_pub = self.create_publisher(PowertrainState, 'powertrain_state', qos)
         self._bs_pub = self.create_publisher(BatteryState, 'model/battery_state', qos)
@@ -117,6 +146,11 @@ class ModelNode(Node):
         self.received = 0
         self.resets = 0
         self.last_reset = ''
+        self.segments: List[dict] = []  # totals of the segments a reset ended
+        self._seg_accepted = 0  # accepted samples of the running segment
+        self._last_r = None  # the last StepResult of the running segment
+        self.time_base_restarts = 0
+        self.last_time_base_restart = ''
         self._limits_seen = 0
         self._state_floats = float_fields(PowertrainState)
         self.diag = NodeDiagnostics(
@@ -130,22 +164,66 @@ class ModelNode(Node):
 
     @property
     def rejected(self) -> int:
-        """Drive samples rejected by the input rules (a callback exception is not counted: the
-        sample is then lost, which the pipeline's summary shows as such)."""
+        """Drive samples rejected by the input rules (a callback exception is not counted: see
+        ``failed``)."""
         return sum(v for k, v in self.counters.items() if k != 'callback_exception')
+
+    @property
+    def failed(self) -> int:
+        """Drive samples whose callback raised (neither accepted nor rejected; a bug, logged):
+        ``received == accepted + rejected + failed``."""
+        return self.received - self.accepted - self.rejected
 
     # -- parameters / reset ---------------------------------------------------------------------
     def _soc0(self) -> Optional[float]:
         s = self.params['soc0']
         return None if s < 0 else s
 
-    def _param_changed(self, name, value):
-        if name == 'vehicle':
-            self.vehicle = load_vehicle(value)
-            self.model = StreamingModel(self.vehicle, soc0=self._soc0())
-            self._restart('vehicle changed to ' + self.vehicle.name)
+    def _limits(self) -> InputLimits:
+        p = self.params
+        return InputLimits(
+            max_speed_mps=p['max_speed_mps'],
+            max_grade_rad=p['max_grade_rad'],
+            max_accel_mps2=p['max_accel_mps2'],
+        )
 
-    def _restart(self, why: str):
+    def _param_changed(self, name, value):
+        if name in ('max_speed_mps', 'max_grade_rad', 'max_accel_mps2'):
+            self.model.limits = self._limits()
+        if name == 'vehicle':
+            why = 'vehicle changed to ' + str(value)
+            self._end_segment(why)
+            self.vehicle = load_vehicle(value)
+            self.model = StreamingModel(self.vehicle, soc0=self._soc0(), limits=self._limits())
+            self._restart(why, ended=True)
+
+    def segment_totals(self) -> Optional[dict]:
+        """Totals of the running segment (since the start or the last reset; None before its
+        first sample): samples, distance_m, battery_energy_wh, duration_s (the time integrated:
+        gaps that restarted the time base left out), soc_start, soc_end."""
+        r = self._last_r
+        if r is None:
+            return None
+        return {
+            'samples': self._seg_accepted,
+            'distance_m': r.distance_m,
+            'battery_energy_wh': r.battery_energy_wh,
+            'duration_s': self._last_t - self._t_start,
+            'soc_start': self.model.soc0,
+            'soc_end': r.soc,
+        }
+
+    def _end_segment(self, why: str) -> None:
+        """Keep the totals of the running segment (a reset is about to zero them)."""
+        seg = self.segment_totals()
+        if seg is not None:
+            self.segments.append(dict(seg, ended_by=why))
+        self._seg_accepted = 0
+        self._last_r = None
+
+    def _restart(self, why: str, ended: bool = False):
+        if not ended:
+            self._end_segment(why)
         self.model.reset(self._soc0())
         self._last_t = None
         self._last_v = None
@@ -171,6 +249,8 @@ class ModelNode(Node):
             'accepted': self.accepted,
             'resets': self.resets,
             'last_reset': self.last_reset or 'none',
+            'time_base_restarts': self.time_base_restarts,
+            'last_time_base_restart': self.last_time_base_restart or 'none',
             'soc': self.model.soc,
         }
 
@@ -188,44 +268,54 @@ class ModelNode(Node):
         )
         self.diag.poke()
 
+    def _time_base_restart(self, gap_s: float) -> None:
+        """A forward gap beyond max_gap_s: restart the time base, keep the state."""
+        self.model.restart_clock()
+        self._t_start += gap_s  # the totals' duration leaves the gap out
+        self._last_t = None
+        self._last_v = None
+        self.time_base_restarts += 1
+        self.last_time_base_restart = (
+            f'stamp gap of {gap_s:.6g} s > max_gap_s {self.params["max_gap_s"]:g} s'
+        )
+        self.get_logger().warn(
+            f'{self.last_time_base_restart}: restarting the time base (the gap is not '
+            f'integrated; SOC {self.model.soc:.4f} and totals kept; '
+            f'{self.time_base_restarts} so far)'
+        )
+        self.diag.poke()
+
     def _on_sample(self, msg: DriveSample):
         self.received += 1
         p = self.params
         t = stamp_to_s(msg.header.stamp)
         v, g = msg.speed_mps, msg.grade_rad
         aux = msg.aux_power_w if msg.has_aux_power else None
-        if not (math.isfinite(v) and math.isfinite(g) and (aux is None or math.isfinite(aux))):
-            return self._reject('non_finite', f'speed={v!r} grade={g!r} aux={aux!r}')
-        if v < 0.0:
-            return self._reject('negative_speed', f'speed {v:.3f} m/s')
-        if v > p['max_speed_mps']:
-            return self._reject('speed_too_high', f'speed {v:.1f} m/s > {p["max_speed_mps"]}')
-        if abs(g) > p['max_grade_rad']:
-            return self._reject('grade_too_large', f'grade {g:.3f} rad')
-        if aux is not None and aux < 0.0:
-            return self._reject('negative_aux_power', f'aux power {aux:.1f} W')
-        if self._last_t is not None:
-            dt = t - self._last_t
-            if dt <= 0.0:
-                if -dt > p['time_jump_reset_s'] > 0.0:
-                    self._restart(f'time jumped back by {-dt:.3f} s')
-                else:
-                    return self._reject(
-                        'stamp_not_increasing', f'stamp {t:.9f} after {self._last_t:.9f}'
-                    )
-            elif abs(v - self._last_v) / dt > p['max_accel_mps2']:
-                return self._reject(
-                    'accel_too_large', f'{(v - self._last_v) / dt:.1f} m/s^2 over {dt:.3f} s'
-                )
-        if self._last_t is None:
+        # the sample's own values first (core.inputs), so that a bad sample never moves the time
+        why = check_sample(self.model.limits, t, v, g, aux)
+        if why is not None:
+            return self._reject(*why)
+        last = self._last_t
+        if last is not None:
+            dt = t - last
+            if dt <= 0.0 and -dt > p['time_jump_reset_s'] > 0.0:
+                self._restart(f'time jumped back by {-dt:.3f} s')
+            elif dt > p['max_gap_s']:
+                self._time_base_restart(dt)
+        if self._seg_accepted == 0:  # the first sample of a segment (start, reset)
             self._t_start = t
-        r = self.model.step(t, v, g, aux)
+        try:
+            r = self.model.step(t, v, g, aux)  # the step rules: stamp order, dt, acceleration
+        except InputError as exc:
+            return self._reject(exc.reason, exc.detail)
         state = self._to_state(msg, r)
         if not all(math.isfinite(getattr(state, f)) for f in self._state_floats):
             # must not happen; never publish NaN
             return self._reject('non_finite_output', 'the model produced a non-finite value')
         self._last_t, self._last_v = t, v
+        self._last_r = r
         self.accepted += 1
+        self._seg_accepted += 1
         self._limits_seen |= state.limits
         self._state_pub.publish(state)
         self._bs_pub.publish(self._to_battery_state(state))

@@ -18,11 +18,14 @@ Service
 Input rules (a rejected powertrain_state is counted by reason, logged (throttled), not answered):
   ``non_finite`` battery power; ``stamp_not_increasing``: a stamp at or before the previous one
   (a duplicate or a small step back); ``rejected_input``: anything else the truth pack refuses.
-  A state with dt_s = 0 after the first (the model restarted) or a stamp more than
-  ``time_jump_reset_s`` before the previous one (sim time jumped back) restarts the time base
-  and keeps the truth state (the physical pack does not reset), and says so (a warning,
-  ``time_base_restarts`` in /diagnostics).  Huge power demands are limited by the pack's current
-  and voltage limits (``limited`` in PackTruth, ``limited_last_period`` in /diagnostics).
+  A state with dt_s = 0 after the first (the model restarted), a stamp more than
+  ``time_jump_reset_s`` before the previous one (sim time jumped back) or more than
+  ``max_gap_s`` (default 60 s, core.inputs.MAX_GAP_S) after it (a gap that must not be
+  integrated as one step: a stamp jumping forward 10^6 s would drain the truth pack) restarts
+  the time base and keeps the truth state (the physical pack does not reset), and says so (a
+  warning, ``time_base_restarts`` in /diagnostics).  Huge power demands are limited by the
+  pack's current and voltage limits (``limited`` in PackTruth, ``limited_last_period`` in
+  /diagnostics).
 
 Diagnostics (/diagnostics, see nodes/diagnostics.py): rates of powertrain_state in and
 pack/battery_state out, rejections by reason, ``time_base_restarts``, ``limited_last_period``,
@@ -48,6 +51,7 @@ from bev_energy_model.nodes.common import (
     battery_state,
     data_qos,
     guarded,
+    max_gap_param,
     qos_depth_param,
     run_node,
     soc0_param,
@@ -148,6 +152,7 @@ PARAMS = [
     Param('seed', 0, 'seed of the sensor noise', lo=0, hi=2**31 - 1, read_only=True),
     qos_depth_param(),
     time_jump_reset_param('restarts the time base (the truth state is kept)'),
+    max_gap_param('restarts the time base (the truth state is kept; the gap is not integrated)'),
 ] + DIAG_PARAMS
 
 
@@ -188,6 +193,7 @@ class PackSimNode(Node):
         self.steps = 0
         self.received = 0
         self.restarts = 0
+        self.resets = 0  # by the ~/reset service
         self._last_t = None
         self._limited = 0
         self.diag = NodeDiagnostics(
@@ -215,6 +221,7 @@ class PackSimNode(Node):
     def _on_reset(self, request, response):
         soc0 = self.params['soc0']
         self.pack.reset(None if soc0 < 0 else soc0)
+        self.resets += 1
         self.steps = 0
         self._last_t = None
         response.success = True
@@ -246,6 +253,15 @@ class PackSimNode(Node):
                 return self._reject(
                     'stamp_not_increasing', f'stamp {t:.9f} after {self._last_t:.9f}'
                 )
+        elif self._last_t is not None and t - self._last_t > self.params['max_gap_s']:
+            gap = t - self._last_t
+            self.pack.restart_clock()
+            self.restarts += 1
+            self.get_logger().warn(
+                f'stamp gap of {gap:.6g} s > max_gap_s {self.params["max_gap_s"]:g} s: '
+                'restarting the time base (truth state kept, the gap is not integrated)'
+            )
+            self.diag.poke()
         try:
             s = self.pack.step(t, msg.battery_power_w)
         except ValueError as exc:

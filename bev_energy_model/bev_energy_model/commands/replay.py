@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 import sys
 
+from bev_energy_model.commands import argtypes
 from bev_energy_model.pipeline import registry
 
 
@@ -22,7 +23,7 @@ def register(sub):
     p.add_argument('--out', required=True, help='output bag folder')
     p.add_argument(
         '--rate',
-        type=float,
+        type=argtypes.speed_factor,
         help='pace at X times the recorded time (default: as fast as the consumers keep up)',
     )
     p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
@@ -40,7 +41,12 @@ def register(sub):
         help="don't start from the energy_model / soc_ekf parameters that `bev run` "
         'saved in BAG/summary.json (default: use them; -p overrides single values)',
     )
-    p.add_argument('--timeout-s', type=float, default=3600.0, help='give up after this long')
+    p.add_argument(
+        '--timeout-s',
+        type=argtypes.positive_seconds,
+        default=3600.0,
+        help='give up after this long [s] (a stall ends the replay much earlier: see README)',
+    )
     p.set_defaults(func=main)
 
 
@@ -64,7 +70,7 @@ def recorded_parameters(bag: str) -> dict:
 
 
 def main(args) -> int:
-    from bev_energy_model.commands.run import format_summary
+    from bev_energy_model.commands.run import format_summary, report_end
     from bev_energy_model.errors import StartupError
     from bev_energy_model.pipeline.builders import ReplaySource, build_replay, replay_nodes
     from bev_energy_model.pipeline.overrides import (
@@ -125,12 +131,9 @@ def main(args) -> int:
         ),
         timeout_s=args.timeout_s,
     )
-    if code:
+    if code and not s:
         return code
     out = Path(args.out)
     (out / 'summary.json').write_text(json.dumps(s, indent=2) + '\n')
     print(format_summary(s))
-    if not ok or s.get('bag_missing'):
-        print('bev replay: error: the replay did not finish completely', file=sys.stderr)
-        return 1
-    return 0
+    return report_end('bev replay', s, ok, code)

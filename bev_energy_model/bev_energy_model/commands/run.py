@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 import sys
 
+from bev_energy_model.commands import argtypes
 from bev_energy_model.pipeline import registry
 
 # Named test conditions for the pack simulator and the EKF (node parameters)
@@ -34,10 +35,22 @@ def register(sub):
     )
     p.add_argument('--cycle', default='udds', help='shipped cycle (udds, hwfet, us06) or CSV path')
     p.add_argument('--vehicle', default='bmw_i3_2014', help='vehicle preset name or YAML path')
-    p.add_argument('--repeat', type=int, default=1, help='play the cycle N times back to back')
-    p.add_argument('--rate-hz', type=float, default=10.0, help='sample rate of the player [Hz]')
+    p.add_argument(
+        '--repeat',
+        type=argtypes.repeat_count,
+        default=1,
+        help='play the cycle N times back to back',
+    )
+    p.add_argument(
+        '--rate-hz',
+        type=argtypes.player_rate_hz,
+        default=10.0,
+        help="sample rate of the player [Hz] (0: the file's own samples)",
+    )
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument('--speed-factor', type=float, help='pace at X times real time')
+    pace.add_argument(
+        '--speed-factor', type=argtypes.speed_factor, help='pace at X times real time'
+    )
     pace.add_argument(
         '--max-speed', action='store_true', help='as fast as the consumers keep up (the default)'
     )
@@ -60,7 +73,12 @@ def register(sub):
         metavar='NODE:PARAM:=VALUE',
         help=f'override a node parameter (nodes: {", ".join(registry.RUN_NODES)}); repeatable',
     )
-    p.add_argument('--timeout-s', type=float, default=3600.0, help='give up after this long')
+    p.add_argument(
+        '--timeout-s',
+        type=argtypes.positive_seconds,
+        default=3600.0,
+        help='give up after this long [s] (a stall ends the run much earlier: see README)',
+    )
     p.set_defaults(func=main)
 
 
@@ -118,44 +136,79 @@ def main(args) -> int:
         ),
         timeout_s=args.timeout_s,
     )
-    if code:
+    if code and not s:
         return code
     out.mkdir(parents=True, exist_ok=True)
     (out / 'summary.json').write_text(json.dumps(s, indent=2) + '\n')
-    if s.get('bag_missing'):
-        ok = False
     print(format_summary(s))
     print(f'summary: {out / "summary.json"}')
+    return report_end('bev run', s, ok, code)
+
+
+def report_end(prog: str, s, ok, code: int = 0) -> int:
+    """The error lines and the exit code after a run's summary: the error that ended it early
+    (a stall, cross-talk, a timeout, an interruption), messages missing from the bag."""
     if s.get('bag_missing'):
-        print(f'bev run: error: {s["bag_missing"]} messages missing from the bag', file=sys.stderr)
-    if not ok:
-        print(
-            'bev run: error: the pipeline did not finish (timeout or lost samples)',
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+        print(f'{prog}: error: {s["bag_missing"]} messages missing from the bag', file=sys.stderr)
+        ok = False
+    if s.get('error'):
+        print(f'{prog}: error: {s["error"]}', file=sys.stderr)
+        ok = False
+    if code:
+        return code
+    return 0 if ok else 1
 
 
 def format_summary(s) -> str:
+    """The printed summary of a run or replay (``Pipeline.summary``): counts by what happened to
+    each sample, resets and time-base restarts said in words, never a number without its
+    meaning."""
+
     def f(key, fmt, unit=''):
         v = s.get(key)
         return '-' if v is None else (fmt.format(v) + unit)
 
+    dist = f('distance_km', '{:.2f}', ' km')
+    if s.get('model_resets'):
+        dist += (
+            f" since the model's last reset ({s.get('last_reset')}; {s['model_resets']} "
+            f'reset(s), {f("distance_all_segments_km", "{:.2f}", " km")} over the run in '
+            f'{len(s.get("segments", []))} segments)'
+        )
+    per_km = f('wh_per_km', '{:.1f}', ' Wh/km') if s.get('wh_per_km') is not None else None
+    if per_km is None:
+        per_km = '- (no distance)'
+    why = s.get('samples_rejected_by_reason') or {}
+    why = f' ({", ".join(f"{k}: {v}" for k, v in why.items())})' if why else ''
     lines = [
-        f'cycle {s.get("cycle")}: {f("distance_km", "{:.2f}", " km")} '
-        f'in {f("sim_time_s", "{:.0f}", " s")} of driving',
-        f'consumption      {f("wh_per_km", "{:.1f}", " Wh/km")}  '
-        f'({f("battery_energy_wh", "{:.0f}", " Wh")} at the battery)',
+        f'cycle {s.get("cycle")}: {dist} in {f("sim_time_s", "{:.0f}", " s")} of driving',
+        f'consumption      {per_km}  ({f("battery_energy_wh", "{:.0f}", " Wh")} at the battery)',
         f'SOC model        {f("soc_model_start", "{:.4f}")} -> {f("soc_model_end", "{:.4f}")}',
         f'SOC truth pack   {f("soc_truth_start", "{:.4f}")} -> {f("soc_truth_end", "{:.4f}")}',
-        f'samples          {s.get("samples_published")} published, '
-        f'{s.get("powertrain_states")} modelled, '
-        f'{s.get("pack_samples")} through the pack, {s.get("lost_samples")} lost, '
-        f'{s.get("rejected_by_model")} rejected',
+        f'samples          {s.get("samples_published")} published = '
+        f'{s.get("powertrain_states")} modelled + {s.get("rejected_by_model")} rejected{why} + '
+        f'{s.get("samples_failed", 0)} failed + {s.get("lost_samples")} '
+        + ('not received (the run stopped early)' if s.get('error') else 'lost in transport')
+        + f'; {s.get("pack_samples")} through the pack',
         f'real-time factor {f("real_time_factor", "{:.0f}", "x")} '
         f'({f("wall_time_s", "{:.2f}", " s")} wall)',
     ]
+    if s.get('foreign_samples'):
+        lines.append(
+            f'foreign samples  {s["foreign_samples"]} drive samples not published by this run'
+        )
+    if s.get('time_base_restarts'):
+        tb = ', '.join(f'{k} {v}' for k, v in s['time_base_restarts'].items())
+        last = s.get('last_time_base_restart')
+        lines.append(
+            f'time base        restarted ({tb})'
+            + (f'; model: {last}, the gap not integrated' if last else '')
+        )
+    if s.get('stage_resets'):
+        lines.append(
+            'resets           '
+            + ', '.join(f'{k} {v} (~/reset)' for k, v in s['stage_resets'].items())
+        )
     if 'soc_ekf_end' in s:
         prior = (s.get('parameters') or {}).get('soc_ekf', {}).get('soc0')
         prior = f'prior {prior:.4f}, ' if isinstance(prior, (int, float)) and prior >= 0 else ''
@@ -175,6 +228,7 @@ def format_summary(s) -> str:
     if 'bag' in s:
         lines.append(
             f'bag              {s["bag"]}: {s["bag_messages"]} messages, '
-            f'{s["bag_missing"]} missing, {s["bag_sequence_gaps"]} sequence gaps'
+            f'{s["bag_missing"]} missing, {s["bag_sequence_gaps"]} sequence gaps '
+            f'not explained by rejected samples'
         )
     return '\n'.join(lines)

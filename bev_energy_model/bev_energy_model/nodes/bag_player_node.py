@@ -260,6 +260,46 @@ class BagPlayerNode(Node):
     def finished(self) -> bool:
         return self._state == CycleStatus.STATE_FINISHED
 
+    @property
+    def waiting(self) -> bool:
+        """Not started yet (waiting for subscribers / the flow-control publisher)."""
+        return self._state == CycleStatus.STATE_WAITING
+
+    @property
+    def waiting_for(self) -> str:
+        """What the player waits for before it starts ('' when it does not wait)."""
+        if self._state != CycleStatus.STATE_WAITING:
+            return ''
+        need = self.params['wait_for_subscribers']
+        pubs = [self._pubs[self._src]] if self._src else list(self._pubs.values())
+        have = max(pb.get_subscription_count() for pb in pubs)
+        if need > 0 and have < need:
+            return f'{need} subscriptions of its topics (has {have})'
+        topic = self.params['flow_control_topic']
+        if self.params['max_speed'] and self._src is not None and self.count_publishers(topic) < 1:
+            return f'a publisher on {topic!r} (its flow control)'
+        return 'its first timer tick'
+
+    @property
+    def in_flight(self) -> int:
+        """max_speed: flow_control_source messages published and not acknowledged yet."""
+        return len(self._inflight)
+
+    @property
+    def flow_blocked(self) -> bool:
+        """max_speed flow control holds the next message back: ``window`` in flight."""
+        return (
+            self._state == CycleStatus.STATE_RUNNING
+            and self.params['max_speed']
+            and self._src is not None
+            and len(self._inflight) >= self.params['window']
+        )
+
+    @property
+    def last_ack_age_s(self) -> float:
+        """Wall time since the last acknowledgement (or since the start) [s]."""
+        return time.monotonic() - self._last_ack_mono
+
     # -- internals ------------------------------------------------------------------------------
     def _param_changed(self, name, value):
         if name in ('rate', 'max_speed') and self._wall0 is not None and self._next is not None:

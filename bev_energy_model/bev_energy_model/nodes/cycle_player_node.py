@@ -30,7 +30,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from bev_energy_model.core.cycles import CycleError, load_cycle, repeat, resample
+from bev_energy_model.core.cycles import CycleError, load_cycle, prepare
+from bev_energy_model.core.inputs import MAX_RATE_HZ, MAX_REPEAT
 from bev_energy_model.nodes.common import (
     Counters,
     Param,
@@ -79,7 +80,7 @@ PARAMS = [
         "publication rate; the cycle is resampled linearly to it; 0 = the file's own samples",
         'Hz',
         lo=0.0,
-        hi=1000.0,
+        hi=MAX_RATE_HZ,
         read_only=True,
     ),
     Param(
@@ -87,7 +88,7 @@ PARAMS = [
         1,
         'how many times the cycle is played back to back (time continues)',
         lo=1,
-        hi=100000,
+        hi=MAX_REPEAT,
         read_only=True,
     ),
     Param(
@@ -169,10 +170,7 @@ class CyclePlayerNode(Node):
         self.params = ParamSet(self, PARAMS, on_change=self._param_changed)
         p = self.params
         try:
-            cyc = load_cycle(p['cycle'])
-            if p['rate_hz'] > 0:
-                cyc = resample(cyc, p['rate_hz'])
-            cyc = repeat(cyc, p['repeat'])
+            cyc = prepare(p['cycle'], p['rate_hz'], p['repeat'])
         except (CycleError, OSError, ValueError) as exc:
             raise StartupError(f'cycle: {exc}') from None
         self.cycle = cyc
@@ -237,6 +235,44 @@ class CyclePlayerNode(Node):
     @property
     def published(self) -> int:
         return self._i
+
+    @property
+    def waiting(self) -> bool:
+        """Not started yet (waiting for subscribers / the flow-control publisher)."""
+        return self._state == CycleStatus.STATE_WAITING
+
+    @property
+    def waiting_for(self) -> str:
+        """What the player waits for before it starts ('' when it does not wait)."""
+        if self._state != CycleStatus.STATE_WAITING:
+            return ''
+        need = self.params['wait_for_subscribers']
+        have = self._pub.get_subscription_count()
+        if have < need:
+            return f'{need} subscriptions of drive_sample (has {have})'
+        topic = self.params['flow_control_topic']
+        if self.params['max_speed'] and self.count_publishers(topic) < 1:
+            return f'a publisher on {topic!r} (its flow control)'
+        return 'its first timer tick'
+
+    @property
+    def in_flight(self) -> int:
+        """max_speed: samples published and not acknowledged yet (0 when pacing by the clock)."""
+        return max(0, self._i - self._acked) if self.params['max_speed'] else 0
+
+    @property
+    def flow_blocked(self) -> bool:
+        """max_speed flow control holds the next sample back: ``window`` samples in flight."""
+        return (
+            self._state == CycleStatus.STATE_RUNNING
+            and self.params['max_speed']
+            and self.in_flight >= self.params['window']
+        )
+
+    @property
+    def last_ack_age_s(self) -> float:
+        """Wall time since the last acknowledgement (or since the start) [s]."""
+        return time.monotonic() - self._last_ack_mono
 
     # -- internals ------------------------------------------------------------------------------
     def _timer_period(self) -> float:

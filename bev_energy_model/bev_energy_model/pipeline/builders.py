@@ -117,6 +117,51 @@ class ReplaySource:
         self.reader.close()
 
 
+# --- the input of a run ----------------------------------------------------------------------
+def check_cycle_for_chain(player: Node, model: Node) -> None:
+    """The cycle as the player plays it (loaded, resampled and repeated by the player node, which
+    checked the file's rows with the default limits and the size) against the model node's
+    effective input limits (``max_speed_mps`` / ``max_grade_rad`` / ``max_accel_mps2``,
+    core.inputs) and ``max_gap_s``, before the source starts: a sample the model would reject
+    (a window of them would stall the flow control) or a step it would not integrate is a
+    StartupError naming it and the parameter."""
+    from bev_energy_model.core.inputs import InputError, InputLimits, check_arrays
+
+    cyc = player.cycle
+    mp = model.params
+    limits = InputLimits(
+        max_speed_mps=mp['max_speed_mps'],
+        max_grade_rad=mp['max_grade_rad'],
+        max_accel_mps2=mp['max_accel_mps2'],
+    )
+    try:
+        check_arrays(limits, cyc.time_s, cyc.speed_mps, cyc.grade_rad, cyc.aux_power_w)
+    except InputError as exc:
+        k = exc.index
+        param = {
+            'speed_too_high': 'max_speed_mps',
+            'grade_too_large': 'max_grade_rad',
+            'accel_too_large': 'max_accel_mps2',
+        }.get(exc.reason)
+        raise StartupError(
+            f'cycle {cyc.name}: sample {k} (t = {cyc.time_s[k] - cyc.time_s[0]:.6g} s): '
+            f'{exc.detail}'
+            + (f' (energy_model:{param} = {mp[param]:g})' if param else '')
+            + ': the model would reject it'
+        ) from None
+    gap = mp['max_gap_s']
+    if len(cyc) > 1:
+        dt = cyc.time_s[1:] - cyc.time_s[:-1]
+        k = int(dt.argmax())
+        if dt[k] > gap:
+            raise StartupError(
+                f'cycle {cyc.name}: a step of {dt[k]:.6g} s after t = '
+                f'{cyc.time_s[k] - cyc.time_s[0]:.6g} s is longer than energy_model:max_gap_s '
+                f'({gap:g} s): the model would restart its time base there instead of '
+                'integrating the step; resample the cycle (rate_hz) or raise max_gap_s'
+            )
+
+
 # --- the builders -----------------------------------------------------------------------------
 def build_pipeline(
     overrides: Optional[Overrides] = None,
@@ -263,13 +308,21 @@ def _assemble(
     discovered each other, then add the source (the recorder is not on the executor:
     ``Pipeline.run_until_done`` polls it, RecorderNode.drain)."""
     kw = {'context': context} if context is not None else {}
+    created = time.monotonic()
     nodes = _spawn(names, overrides, kw, extra or {})
     specs = [registry.node(n) for n in names]
     source = next(s for s in specs if s.role == 'source')
     monitor = executor = None
     try:
+        if source.name == 'cycle_player':
+            check_cycle_for_chain(nodes['cycle_player'], nodes['energy_model'])
         monitor = Monitor(status_topic=source.status.split(':')[0], **kw)
         executor = SingleThreadedExecutor(**kw)
+        pipe = Pipeline(nodes, monitor, executor, **pipeline_kw)
+        # another pipeline on this domain would feed ours (and ours it): refuse before any of
+        # our nodes spins - nothing of ours answers a foreign message or feeds the other one
+        # (runner.py, cross-talk)
+        pipe.check_foreign_at_start(since=created)
         executor.add_node(monitor)
         for s in specs:
             if s.role == 'stage':
@@ -281,7 +334,7 @@ def _assemble(
         if executor is not None:
             executor.shutdown()
         raise
-    return Pipeline(nodes, monitor, executor, **pipeline_kw)
+    return pipe
 
 
 def _spawn(
@@ -292,18 +345,24 @@ def _spawn(
     stray = [n for n in overrides if n not in names]
     if stray:
         raise StartupError(f'no node {stray[0]!r} here (nodes: {", ".join(names)})')
+    from rclpy._rclpy_pybind11 import RCLError
+
     nodes: Dict[str, Node] = {}
     try:
         for name in names:
             given = overrides.get(name, {})
-            node = registry.node_class(name)(
-                name,
-                parameter_overrides=[Parameter(k, value=v) for k, v in given.items()],
-                allow_undeclared_parameters=False,
-                automatically_declare_parameters_from_overrides=False,
-                **kw,
-                **extra.get(name, {}),
-            )
+            try:
+                node = registry.node_class(name)(
+                    name,
+                    parameter_overrides=[Parameter(k, value=v) for k, v in given.items()],
+                    allow_undeclared_parameters=False,
+                    automatically_declare_parameters_from_overrides=False,
+                    **kw,
+                    **extra.get(name, {}),
+                )
+            except RCLError as exc:  # e.g. one topic with two types (a -p naming the wrong one)
+                text = str(exc).split(', at ')[0]
+                raise StartupError(f'node {name}: {text}') from None
             nodes[name] = node
             unknown = [p for p in given if not node.has_parameter(p)]
             if unknown:

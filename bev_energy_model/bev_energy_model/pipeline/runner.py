@@ -7,12 +7,45 @@ summary counts messages per stage, so a lost sample shows.  :func:`execute` wrap
 rclpy init / shutdown with the commands' exit codes.  The builders (``builders.py``) create the
 nodes; the end condition reads only the nodes' public progress (``received`` / ``published`` /
 ``rejected`` / ``published_by_topic``, the recorder's ``stats()``).
+
+Counts (the summary's ``samples_*``; each counted once, by the node that did it, so the sum holds
+by construction)::
+
+    published  (by the source)  =  modelled + rejected + failed + lost
+    received   (by the model)   =  modelled + rejected + failed
+
+``published``: drive samples the source published (its own counter, not its latched status);
+``modelled``: samples the model answered with a powertrain_state; ``rejected``: refused by its
+input rules, by reason (``samples_rejected_by_reason``); ``failed``: a callback raised (a bug,
+logged); ``lost``: published but never received (in transport) - never negative: more received
+than published means another process publishes on our topics (see cross-talk below).  A reset of
+the model (``~/reset``, a vehicle change, a jump back in time) ends a segment: the summary's
+distance and energy are those since the last reset, ``model_resets`` and ``segments`` say so
+(with each finished segment's distance and energy, and the run's total); time-base restarts
+(a forward stamp gap beyond ``max_gap_s``, a jump back) are counted per node.
+
+Stall: the chain has work outstanding - the source is blocked on flow control (``window``
+samples in flight), has not started, or has finished while a stage has not answered everything
+- and no counter of any stage has moved for :data:`STALL_S` (5 s).  At full speed a window of 64
+samples goes through the whole chain in ~0.1 s (the demo: ~780 samples/s) and in real time each
+sample is answered within ms (p99 3.6 ms), so 5 s without any progress is 50x the time a full
+window takes, not a slow machine; it is also the players' own "flow control stalled" WARN
+threshold.  A stall ends the run at once with an error that says which stage stopped and why
+(e.g. every sample of the window rejected by the model's input rules), instead of waiting for
+``timeout_s``.
+
+Cross-talk: two pipelines on one ROS_DOMAIN_ID feed each other.  Before the source starts and
+every :data:`GRAPH_CHECK_S` while it runs, every topic our nodes publish is checked for
+publishers that are not ours (the graph's count above our own), and the model / pack / EKF must
+not receive more than our upstream stages published; either ends the run with one error naming
+the topic and how to isolate (a ROS_DOMAIN_ID of its own).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
+import os
 import sys
 import time
 from typing import Any, Callable, Dict, List, Optional, Tuple
@@ -33,6 +66,31 @@ from bev_msgs.msg import (
 # How often the in-process recorder's queues are drained [s] (their depth, 10000, covers far
 # more than a poll period at the maximum rate; log times are the DDS reception times anyway)
 RECORDER_POLL_S = 0.005
+
+#: no progress of any stage for this long while work is outstanding is a stall [s]
+STALL_S = 5.0
+#: how often the graph is checked for foreign publishers while the chain runs [s]
+GRAPH_CHECK_S = 0.5
+#: topics every node has (not part of the chain)
+_INFRA_TOPICS = ('/rosout', '/parameter_events', '/diagnostics')
+#: how long foreign publishers seen at the start may take to go away (a process that just
+#: ended: its endpoints linger until discovery notices) before the run is refused [s]
+FOREIGN_GRACE_S = 2.0
+#: how long after our nodes' creation the start check watches for another process's
+#: publishers: endpoint discovery on one host took up to 1.4 s here on a loaded 2-core
+#: machine (~0.1 s when quiet); the nodes' creation and the stages' discovery take ~1 s of it
+#: already [s]
+FOREIGN_SETTLE_S = 2.0
+#: a running pipeline tolerates a foreign publisher that sends it nothing this long: a second
+#: pipeline that starts on the domain watches for ours (FOREIGN_SETTLE_S + FOREIGN_GRACE_S)
+#: and refuses itself, without spinning; one that stays is an error [s]
+FOREIGN_TOLERANCE_S = FOREIGN_SETTLE_S + FOREIGN_GRACE_S + 2.0
+
+ISOLATE_HINT = (
+    'two pipelines (bev run, bev replay, make demo, a launch file) on one ROS_DOMAIN_ID feed '
+    'each other; give each its own: ROS_DOMAIN_ID=<0..101> bev run ... '
+    '(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST does not separate processes on one host)'
+)
 
 
 class Monitor(Node):
@@ -109,59 +167,265 @@ class Pipeline:
     wall_s: float = 0.0
     replay: bool = False
 
+    #: why the run ended early (a stall, cross-talk), or None
+    error: Optional[str] = None
+    #: how long foreign publishers that sent nothing and left were on our topics [s]
+    foreign_seen: List[float] = field(default_factory=list)
+    #: a signal asked the run to stop (set by :func:`execute`'s handler)
+    stop_signal: Optional[int] = None
+
+    # -- the stages' own counts -------------------------------------------------------------
+    @property
+    def source(self) -> Node:
+        return self.nodes['bag_player' if self.replay else 'cycle_player']
+
+    def published(self) -> int:
+        """Drive samples the source published (its own count)."""
+        src = self.source
+        if self.replay:
+            return src.published_by_topic.get('/drive_sample', 0)
+        return src.published
+
+    def measurements(self) -> int:
+        """Measurements the EKF was given: the pack simulator's, or the bag player's."""
+        if self.replay:
+            return self.source.published_by_topic.get('/pack/battery_state', 0)
+        pack = self.nodes.get('pack_sim')
+        return pack.steps if pack is not None else 0
+
     def done(self) -> bool:
         """The source finished and every stage has answered every sample it was given."""
-        st = self.monitor.status
-        if st is None or st.state != CycleStatus.STATE_FINISHED:
+        if not self.source.finished:
             return False
-        if self.replay:
-            # samples_* of the bag player count measurements; the model answers drive samples
-            drives = self.nodes['bag_player'].published_by_topic.get('/drive_sample', 0)
-            if self.monitor.states < drives - self.rejected():
+        model = self.nodes['energy_model']
+        m = self.monitor
+        if model.received < self.published() or m.states < model.accepted:
+            return False
+        pack = self.nodes.get('pack_sim')
+        if self.with_pack and pack is not None and not self.replay:
+            if pack.received < model.accepted or m.truths < pack.steps:
                 return False
-            measurements = st.samples_published
-        else:
-            if self.monitor.states < st.samples_total - self.rejected():
-                return False
-            if self.with_pack and self.monitor.truths < self.monitor.states:
-                return False
-            measurements = self.monitor.truths
         # the EKF has handled (estimated from, or rejected) every measurement, and the monitor has
         # seen every estimate it published
         ekf = self.nodes.get('soc_ekf')
         return not self.with_ekf or (
-            ekf.received >= measurements and self.monitor.estimates >= ekf.published
+            ekf.received >= self.measurements() and m.estimates >= ekf.published
         )
 
     def rejected(self) -> int:
         """Drive samples the model rejected (by its input rules)."""
         return self.nodes['energy_model'].rejected
 
-    def run_until_done(self, timeout_s: float = 3600.0) -> bool:
+    # -- watching the run ---------------------------------------------------------------------
+    def _progress(self) -> tuple:
+        """Every counter of every stage: a stall is when none of them moves."""
+        src = self.source
+        out = [self.published(), getattr(src, 'published', 0), src.acks]
+        for name in ('energy_model', 'pack_sim', 'soc_ekf'):
+            n = self.nodes.get(name)
+            if n is not None:
+                out += [n.received, getattr(n, 'accepted', 0), getattr(n, 'steps', 0)]
+                out += [getattr(n, 'published', 0), sum(n.counters.values())]
+        m = self.monitor
+        out += [m.states, m.truths, m.estimates, m.totals_count, m.ranges]
+        return tuple(out)
+
+    def _outstanding(self) -> Optional[str]:
+        """What the chain owes while nothing moves: None when nothing is outstanding (the source
+        paces by the clock, or all is done)."""
+        src = self.source
+        if src.waiting:
+            return f'{src.get_name()} never started: it waits for {src.waiting_for}'
+        if src.flow_blocked:
+            return (
+                f'flow control: {src.in_flight} samples in flight (window '
+                f'{src.params["window"]}), the last acknowledgement '
+                f'{src.last_ack_age_s:.1f} s ago'
+            )
+        if src.finished and not self.done():
+            return 'the source finished but the stages have not answered every sample'
+        return None
+
+    def _stage_report(self) -> str:
+        """Per stage: what it received, answered and rejected (by reason)."""
+        parts = [f'{self.source.get_name()}: {self.published()} drive samples published']
+        model = self.nodes['energy_model']
+        why = _reasons(model.counters)
+        parts.append(
+            f'energy_model: {model.received} received, {model.accepted} modelled, '
+            f'{model.rejected} rejected{why}'
+            + (f', {model.failed} failed (callback exception)' if model.failed else '')
+        )
+        pack = self.nodes.get('pack_sim')
+        if pack is not None:
+            parts.append(
+                f'pack_sim: {pack.received} received, {pack.steps} answered'
+                + _reasons(pack.counters)
+            )
+        ekf = self.nodes.get('soc_ekf')
+        if ekf is not None:
+            parts.append(
+                f'soc_ekf: {ekf.received} measurements received, {ekf.published} estimates'
+                + _reasons(ekf.counters)
+            )
+        return '; '.join(parts)
+
+    def _stall_error(self, idle_s: float, what: str) -> str:
+        model = self.nodes['energy_model']
+        hint = ''
+        src = self.source
+        if src.flow_blocked and model.rejected and model.accepted < model.received:
+            hint = (
+                ' - samples every stage refuses are never acknowledged: a run of rejected '
+                'samples as long as the flow-control window stops the source (check the input '
+                "against the model's limits: README, what bad input gets)"
+            )
+        return (
+            f'stalled: no stage made progress for {idle_s:.1f} s; {what}. '
+            f'{self._stage_report()}{hint}'
+        )
+
+    def foreign_publishers(self) -> List[Tuple[str, int, int]]:
+        """(topic, publishers in the graph, ours) of every topic our nodes publish on that has
+        publishers which are not ours (another process on this ROS_DOMAIN_ID)."""
+        ours: Dict[str, int] = {}
+        for n in list(self.nodes.values()) + [self.monitor]:
+            for pub in n.publishers:
+                t = pub.topic_name
+                if t not in _INFRA_TOPICS:
+                    ours[t] = ours.get(t, 0) + 1
+        out = []
+        for t, k in sorted(ours.items()):
+            g = self.monitor.count_publishers(t)
+            if g > k:
+                out.append((t, g, k))
+        return out
+
+    def foreign_error(self, found) -> str:
+        t, g, k = found[0]
+        more = f' (and {", ".join(x[0] for x in found[1:])})' if len(found) > 1 else ''
+        return (
+            f'another process publishes on {t}{more}: {g} publishers, {k} of them ours '
+            f'(ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}) - {ISOLATE_HINT}'
+        )
+
+    def check_foreign_at_start(
+        self, since: float, settle_s: float = FOREIGN_SETTLE_S, grace_s: float = FOREIGN_GRACE_S
+    ) -> None:
+        """StartupError when publishers that are not ours sit on our topics.  Called before any
+        of our nodes spins (nothing of ours has answered or fed the other pipeline); the graph
+        is watched without spinning until ``settle_s`` after ``since`` (our nodes' creation:
+        discovering another process's endpoints takes its time), and foreign publishers seen get
+        ``grace_s`` to go away (those of a process that just ended linger a moment)."""
+        found = self.foreign_publishers()
+        while not found and time.monotonic() < since + settle_s:
+            time.sleep(0.02)
+            found = self.foreign_publishers()
+        deadline = time.monotonic() + grace_s
+        while found and time.monotonic() < deadline:
+            time.sleep(0.05)
+            found = self.foreign_publishers()
+        if found:
+            raise StartupError(self.foreign_error(found))
+
+    def _log_foreign_left(self, seen_s: float) -> None:
+        self.foreign_seen.append(seen_s)
+        self.monitor.get_logger().warn(
+            f'a publisher of another process was on our topics for {seen_s:.1f} s and left (a '
+            'second pipeline that refused to start?); none of its messages reached this run'
+        )
+
+    def _foreign_samples(self) -> Optional[str]:
+        """A stage that received more than our upstream stage published: not ours."""
+        model = self.nodes['energy_model']
+        checks = [('drive_sample', model.received, self.published(), 'energy_model')]
+        pack = self.nodes.get('pack_sim')
+        if pack is not None and not self.replay:
+            checks.append(('powertrain_state', pack.received, model.accepted, 'pack_sim'))
+        ekf = self.nodes.get('soc_ekf')
+        if ekf is not None:
+            checks.append(('pack/battery_state', ekf.received, self.measurements(), 'soc_ekf'))
+        for topic, got, sent, who in checks:
+            if got > sent:
+                return (
+                    f'{who} received {got} messages on /{topic} but this pipeline published '
+                    f'{sent}: another process publishes there - {ISOLATE_HINT}'
+                )
+        return None
+
+    def run_until_done(self, timeout_s: float = 3600.0, stall_s: float = STALL_S) -> bool:
+        """Spin until done (True), the timeout, a stall or cross-talk (False; ``error`` says
+        which, see the module docstring)."""
         t0 = time.monotonic()
         drained: Optional[float] = None
         rec = self.nodes.get('recorder')
         last_drain = 0.0
+        progress = self._progress()
+        moved = t0
+        last_graph = t0
+        foreign_since: Optional[float] = None
         try:
             while self.executor.context.ok():
+                if self.stop_signal is not None:
+                    name = {2: 'SIGINT, Ctrl-C', 15: 'SIGTERM'}.get(self.stop_signal, 'a signal')
+                    self.error = f'interrupted ({name}) before the end'
+                    break
                 now = time.monotonic()
                 if rec is not None and now - last_drain >= RECORDER_POLL_S:
                     rec.drain()
                     last_drain = now
                 if now - t0 > timeout_s:
-                    return False
+                    self.error = f'timeout: not finished after {timeout_s:g} s'
+                    break
                 if self.done():
                     # give the recorder up to 5 s to have everything; what it lacks then is
                     # reported as missing from the bag, not waited for forever
                     drained = drained or now
                     if self._recorded_all() or now - drained > 5.0:
                         break
-                self.executor.spin_once(timeout_sec=0.05)
+                else:
+                    p = self._progress()
+                    if p != progress:
+                        progress, moved = p, now
+                    elif now - moved > stall_s:
+                        what = self._outstanding()
+                        if what is not None:
+                            self.error = self._stall_error(now - moved, what)
+                            break
+                    if now - last_graph >= GRAPH_CHECK_S:
+                        last_graph = now
+                        err = self._foreign_samples()  # data not ours: at once
+                        found = self.foreign_publishers()
+                        if found and foreign_since is None:
+                            foreign_since = now
+                        elif not found and foreign_since is not None:
+                            self._log_foreign_left(now - foreign_since)
+                            foreign_since = None
+                        if err is None and found and now - foreign_since > FOREIGN_TOLERANCE_S:
+                            err = self.foreign_error(found)
+                        if err:
+                            self.error = err
+                            break
+                try:
+                    self.executor.spin_once(timeout_sec=0.05)
+                except KeyboardInterrupt:  # Ctrl-C: stop here, the summary says what ran
+                    self.error = 'interrupted (Ctrl-C) before the end'
+                    break
+                except Exception:  # noqa: BLE001 - only when Ctrl-C shut the context down
+                    # rclpy's SIGINT handler shuts the context down under the executor, which
+                    # then fails taking a message (RuntimeError) or says so (ExternalShutdown)
+                    if self.executor.context.ok():
+                        raise
+                    break
         finally:
             self.wall_s = time.monotonic() - t0
         if rec is not None:
             rec.drain()
             rec.close()
+        if self.error is not None:
+            return False
+        if not self.done():
+            self.error = 'interrupted: the ROS context was shut down (Ctrl-C?) before the end'
         return self.done()
 
     def expected_in_bag(self) -> Dict[str, int]:
@@ -171,7 +435,7 @@ class Pipeline:
         if self.replay:
             want = dict(self.nodes['bag_player'].published_by_topic)
         else:
-            want = {'/drive_sample': m.status.samples_published if m.status else 0}
+            want = {'/drive_sample': self.published()}
         want.update(
             {
                 '/powertrain_state': m.states,
@@ -202,20 +466,76 @@ class Pipeline:
         got = rec.stats()['topics']
         return all(got.get(t, 0) >= n for t, n in self.expected_in_bag().items())
 
+    def counts(self) -> Dict[str, Any]:
+        """The sample counts (see the module docstring): published = modelled + rejected +
+        failed + lost, each counted by the stage that did it."""
+        model = self.nodes['energy_model']
+        published = self.published()
+        lost = published - model.received
+        out = {
+            'samples_published': published,
+            'samples_received': model.received,
+            'powertrain_states': model.accepted,
+            'rejected_by_model': model.rejected,
+            'samples_rejected_by_reason': {
+                k: v for k, v in sorted(model.counters.items()) if k != 'callback_exception'
+            },
+            'samples_failed': model.failed,
+            'lost_samples': max(0, lost),
+        }
+        if lost < 0:  # cannot happen with our publishers only
+            out['foreign_samples'] = -lost
+        return out
+
     def summary(self) -> Dict[str, Any]:
         m = self.monitor
-        st = m.status
-        tot = m.last_totals
+        src = self.source
+        model = self.nodes['energy_model']
+        pack = self.nodes.get('pack_sim')
         out: Dict[str, Any] = {
-            'cycle': st.cycle if st else None,
+            'cycle': str(src.reader.path) if self.replay else src.cycle.name,
             'replay': self.replay,
-            'samples_published': st.samples_published if st else 0,
-            'powertrain_states': m.states,
-            'pack_samples': m.truths,
-            'rejected_by_model': self.rejected(),
-            'lost_samples': (st.samples_published - m.states - self.rejected()) if st else None,
+            **self.counts(),
+            'pack_samples': pack.steps if pack is not None else m.truths,
             'wall_time_s': self.wall_s,
         }
+        if self.error:
+            out['error'] = self.error
+        if self.foreign_seen:
+            out['foreign_publishers_seen_s'] = self.foreign_seen
+        # resets and time-base restarts: the totals below are those since the last reset
+        segs = [dict(x) for x in model.segments]
+        cur = model.segment_totals()
+        out['model_resets'] = model.resets
+        if model.resets:
+            out['last_reset'] = model.last_reset
+            out['segments'] = segs + ([dict(cur, ended_by='end of run')] if cur else [])
+            out['distance_all_segments_km'] = (
+                sum(x['distance_m'] for x in out['segments']) / 1000.0
+            )
+            out['battery_energy_all_segments_wh'] = sum(
+                x['battery_energy_wh'] for x in out['segments']
+            )
+        restarts = {
+            name: getattr(n, attr)
+            for name, attr in (
+                ('energy_model', 'time_base_restarts'),
+                ('pack_sim', 'restarts'),
+                ('soc_ekf', 'time_resets'),
+            )
+            if (n := self.nodes.get(name)) is not None and getattr(n, attr, 0)
+        }
+        if restarts:
+            out['time_base_restarts'] = restarts
+            if model.last_time_base_restart:
+                out['last_time_base_restart'] = model.last_time_base_restart
+        resets = {
+            name: n.resets
+            for name in ('pack_sim', 'soc_ekf')
+            if (n := self.nodes.get(name)) is not None and getattr(n, 'resets', 0)
+        }
+        if resets:
+            out['stage_resets'] = resets
         rec = self.nodes.get('recorder')
         if rec is not None:
             st = rec.stats()
@@ -225,17 +545,37 @@ class Pipeline:
             out['bag_missing'] = sum(
                 max(0, n - got.get(t, 0)) for t, n in self.expected_in_bag().items()
             )
-            out['bag_sequence_gaps'] = st['lost']
+            # sequence gaps the recorder saw, less those our own stages explain: a rejected
+            # drive sample has no powertrain_state / pack truth (its sequence is skipped there)
+            drops = st.get('drops', {})
+            explained = 0
+            for t in ('/powertrain_state', '/pack/truth'):
+                explained += min(drops.get(t, 0), model.rejected + drops.get('/drive_sample', 0))
+            if self.replay:  # gaps in the input bag's own drive samples are the input's
+                explained += drops.get('/drive_sample', 0)
+            out['bag_sequence_gaps'] = max(0, st['lost'] - explained)
+            out['bag_sequence_gaps_explained'] = min(explained, st['lost'])
         if m.first_state is not None:
-            sim_s = stamp_to_s(m.last_state.header.stamp) - stamp_to_s(m.first_state.header.stamp)
+            # the time the model integrated (stamp gaps that restarted its time base left out)
+            sim_s = sum(x['duration_s'] for x in model.segments) + (
+                cur['duration_s'] if cur else 0.0
+            )
             out['sim_time_s'] = sim_s
+            out['stamp_span_s'] = stamp_to_s(m.last_state.header.stamp) - stamp_to_s(
+                m.first_state.header.stamp
+            )
             out['real_time_factor'] = sim_s / self.wall_s if self.wall_s > 0 else math.inf
             out['soc_model_start'] = m.first_state.soc
             out['soc_model_end'] = m.last_state.soc
-        if tot is not None:
-            out['distance_km'] = tot.distance_m / 1000.0
-            out['battery_energy_wh'] = tot.battery_energy_wh
-            out['wh_per_km'] = tot.consumption_wh_per_km
+        if cur is not None:  # the model's own totals since its last reset (or the start)
+            out['distance_km'] = cur['distance_m'] / 1000.0
+            out['battery_energy_wh'] = cur['battery_energy_wh']
+            # as EnergyTotals: no consumption before 100 m (None: printed '- (no distance)')
+            out['wh_per_km'] = (
+                cur['battery_energy_wh'] / (cur['distance_m'] / 1000.0)
+                if cur['distance_m'] >= 100.0
+                else None
+            )
         if m.first_truth is not None:
             out['soc_truth_start'] = m.first_truth.soc
             out['soc_truth_end'] = m.last_truth.soc
@@ -265,26 +605,60 @@ class Pipeline:
         self.executor.shutdown()
 
 
+def _reasons(counters) -> str:
+    items = [f'{k}: {v}' for k, v in sorted(counters.items()) if k != 'callback_exception']
+    return f' ({", ".join(items)})' if items else ''
+
+
 def execute(
     build: Callable[[], Pipeline], timeout_s: float = 3600.0, args: Optional[List[str]] = None
 ) -> Tuple[int, Optional[bool], Dict[str, Any]]:
     """Initialise rclpy, build a pipeline with ``build()``, run it to the end, shut down.
     Returns (exit code, finished, summary): 2 with a one-line error on stderr when it cannot be
-    built (StartupError), 130 on Ctrl-C, else 0 with ``finished`` telling whether it ran to the
-    end within ``timeout_s``."""
-    rclpy.init(args=args if args is not None else [])
+    built (StartupError); 130 on Ctrl-C (SIGINT), 143 on SIGTERM, with the summary of what ran
+    until then (a second signal stops at once: no summary); else 0 with ``finished`` telling
+    whether it ran to the end (the summary's ``error`` says why not: a stall, cross-talk, the
+    timeout).
+
+    Signals: rclpy's own handlers are not installed (they shut the context down under the
+    executor and raise KeyboardInterrupt wherever Python is, even inside a message conversion,
+    which then surfaces as a RuntimeError); ours only ask the run to stop, and the loop ends at
+    its next iteration (the recorder closes its bag as at the end of a run)."""
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(
+        args=args if args is not None else [], signal_handler_options=SignalHandlerOptions.NO
+    )
     pipe = None
+    previous = {}
     try:
         try:
             pipe = build()
         except StartupError as exc:
             print(f'error: {exc}', file=sys.stderr)
             return 2, None, {}
+
+        def on_signal(signum, frame):
+            pipe.stop_signal = signum
+            # a second signal stops at once (the default handlers)
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
         ok = pipe.run_until_done(timeout_s=timeout_s)
-        return 0, ok, pipe.summary()
+        if pipe.stop_signal is not None:
+            code = 128 + int(pipe.stop_signal)
+        else:
+            code = 0 if pipe.executor.context.ok() else 130
+        return code, ok, pipe.summary()
     except KeyboardInterrupt:
         return 130, None, {}
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if pipe is not None:
             pipe.shutdown()
         if rclpy.ok():

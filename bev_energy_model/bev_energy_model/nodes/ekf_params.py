@@ -10,7 +10,13 @@ from __future__ import annotations
 
 from bev_energy_model.core.ekf import EkfConfig
 from bev_energy_model.core.range_estimator import RangeConfig
-from bev_energy_model.nodes.common import Param, qos_depth_param, soc0_param, vehicle_param
+from bev_energy_model.nodes.common import (
+    START_PARAMS,
+    Param,
+    qos_depth_param,
+    soc0_param,
+    vehicle_param,
+)
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS
 
 _D = EkfConfig()
@@ -241,3 +247,5 @@ PARAMS = [
         hi=1000.0,
     ),
 ] + DIAG_PARAMS
+# appended after the shared ones: the process start in separate processes (common.run_node)
+PARAMS += START_PARAMS

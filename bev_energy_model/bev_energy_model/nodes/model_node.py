@@ -44,6 +44,7 @@ from std_srvs.srv import Trigger
 from bev_energy_model.core.model import StreamingModel, limit_names
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.common import (
+    START_PARAMS,
     Counters,
     Param,
     ParamSet,
@@ -85,6 +86,8 @@ PARAMS = [
     Param('totals_every_n', 1, 'publish energy_totals every N accepted samples', lo=1, hi=1000000),
     qos_depth_param(),
 ] + DIAG_PARAMS
+# appended after the shared ones: the process start in separate processes (common.run_node)
+PARAMS += START_PARAMS
 
 
 class ModelNode(Node):

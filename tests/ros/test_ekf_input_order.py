@@ -27,6 +27,12 @@ def _state(i, t, current):
     return m
 
 
+def _model_seen(node) -> float:
+    """Stamp of the last model sample the EKF node has received (-1 before the first)."""
+    t = node.order.t_fb_seen
+    return -1.0 if t is None else t
+
+
 def _current(k):
     return 60.0 + 40.0 * math.sin(0.05 * k)
 
@@ -58,10 +64,14 @@ def test_model_samples_ahead_of_the_measurements_change_nothing(rig, lead):
             i32, v32 = float(np.float32(_current(j))), float(np.float32(v))
             dt = 0.1 * j - 0.1 * (j - 1) if j else 0.0
             want.append(ref.step(dt, i32, v32).soc)
-        if k % 50 == 0:
-            rig.spin_for(0.01)
+        if k % 50 == 0:  # let the node keep up: wait until it has what was published so far
+            if j >= 0:
+                assert rig.spin(lambda j=j: node.received >= j + 1, 30.0)
+            else:
+                assert rig.spin(lambda k=k: _model_seen(node) >= 0.1 * k - 1e-9)
     assert rig.spin(lambda: len(rig.got['soc_estimate']) >= n, 30.0)
-    rig.spin_for(0.3)
+    # every model sample has been seen too: none of them may have become a step
+    assert rig.spin(lambda: _model_seen(node) >= 0.1 * (n - 1) - 1e-9)
     got = rig.got['soc_estimate']
     assert node.time_resets == 0
     assert 'measurement_late' not in node.counters and not node.counters

@@ -31,12 +31,13 @@ def test_player_exits_after_the_last_acknowledgement(rig, tmp_path):
 
 
 def test_without_exit_at_end_the_player_stays(rig, tmp_path):
-    rig.add(ModelNode, 'energy_model')
+    model = rig.add(ModelNode, 'energy_model')
     player = rig.add(
         CyclePlayerNode, 'cycle_player', cycle=str(_csv(tmp_path, 50)), rate_hz=0.0, max_speed=True
     )
     assert rig.spin(lambda: player.finished, 30.0)
-    rig.spin_for(0.3)
+    # the whole cycle went through the model (where an exit_at_end player would have ended)
+    assert rig.spin(lambda: model.received == 50, 30.0)
     assert player.exit_reason is None
 
 

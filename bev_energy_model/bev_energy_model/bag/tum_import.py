@@ -35,6 +35,15 @@ The trip's current column is + = charging; core.tum flips it to + = discharging,
 flips it back for BatteryState.  Encodings: ISO-8859-1 as shipped, UTF-8 with or without BOM,
 UTF-16; header cells are matched by name and unit, tolerant of stray brackets and spaces
 (``ImportResult.columns`` says which cell gave what).
+
+Beside the bag, ``BAG/summary.json`` says what a replay of it should run (``bev replay`` applies
+its ``parameters`` as it does a recorded run's; ``-p`` overrides single values,
+``--ignore-recorded-parameters`` drops them): the TUM test car, i.e. the EKF with the preset
+``tum_i3_battery_identified`` (battery tables identified on this car) and that preset's EKF
+calibration (core/ekf/battery_calibration.py), and the energy model with the same preset at the
+test mass as driven (core.forecast.TUM_TEST_MASS_KG, 1370 kg: what ``bev forecast`` uses) -
+:func:`replay_parameters`.  (A file beside the bag rather than MCAP metadata: it is the carrier
+``bev run`` bags already have and ``bev replay`` already reads, and a user can read and edit it.)
 """
 
 from __future__ import annotations
@@ -46,6 +55,32 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple, Union
 
 FALLBACK_EPOCH_S = 1546300800.0  # 2019-01-01T00:00:00Z, when nothing gives the trip's start
+#: the preset of the TUM test car (battery tables identified on it; the EKF's calibration)
+TUM_PRESET = 'tum_i3_battery_identified'
+
+
+def replay_parameters() -> Dict[str, Dict[str, object]]:
+    """{node: {parameter: value}} a replay of an imported trip runs (see the module doc)."""
+    from bev_energy_model.core.forecast import TUM_TEST_MASS_KG
+
+    return {
+        'energy_model': {'vehicle': TUM_PRESET, 'mass_kg': float(TUM_TEST_MASS_KG)},
+        'soc_ekf': {'vehicle': TUM_PRESET},
+    }
+
+
+def write_replay_summary(out_bag: Union[str, Path], trip: str, start_time_s: float, src: str):
+    """``BAG/summary.json`` of an imported trip (see the module doc)."""
+    import json
+
+    doc = {
+        'source': 'bev import-tum',
+        'trip': trip,
+        'start_time_s': start_time_s,
+        'time_base': src,
+        'parameters': replay_parameters(),
+    }
+    (Path(out_bag) / 'summary.json').write_text(json.dumps(doc, indent=2) + '\n')
 
 
 @dataclass
@@ -307,6 +342,7 @@ def import_tum(
                 writer.write('/reference/bms_soc', serialize_message(ref), ns)
     finally:
         writer.close()
+    write_replay_summary(out_bag, trip.name, epoch + float(t[0]), src)
     return ImportResult(
         Path(out_bag),
         trip.name,

@@ -74,7 +74,7 @@ def main(args) -> int:
     except OutputError as exc:
         return _err(str(exc))
     try:
-        from bev_energy_model.bag.tum_import import import_tum
+        from bev_energy_model.bag.tum_import import import_tum, replay_parameters
 
         res = import_tum(
             trip,
@@ -95,6 +95,13 @@ def main(args) -> int:
     print(f'file: {res.encoding}; columns read:')
     for k, v in res.columns.items():
         print(f'  {k:<12} <- {v}')
+    print(
+        f'replay defaults: {res.out_path / "summary.json"} (bev replay applies them: '
+        + ', '.join(
+            f'{n}:{k}:={v}' for n, ps in replay_parameters().items() for k, v in ps.items()
+        )
+        + ')'
+    )
     for k, v in res.counts.items():
         held = res.withheld.get(k)
         print(f'  {k:<28} {v}' + (f'  ({held} not published: value missing)' if held else ''))

@@ -11,9 +11,9 @@ measurements have a gap of more than ``measurement_timeout_s`` of stamp time, th
 current from ``powertrain_state`` drives the prediction instead (``current_measured`` false,
 process noise inflated).  The two inputs are put in stamp order first
 (core.input_order.FallbackOrder): the model samples wait until the gap is certain, i.e. a
-measurement after it has arrived, or none has arrived for ``measurement_timeout_s`` of arrival time (steady clock), so that a measurement
-that is merely later than the model's sample (another process, another hop) is never taken for
-time going backwards.  The range (core.range_estimator.RangeEstimator) uses the distance
+measurement after it has arrived, or none has arrived for ``measurement_timeout_s`` of arrival
+time (steady clock), so that a measurement that is merely later than the model's sample
+(another process, another hop) is never taken for time going backwards.  The range (core.range_estimator.RangeEstimator) uses the distance
 integrated from ``drive_sample`` and the measured battery energy (integral of V*I).
 
 Topics

@@ -14,7 +14,8 @@ process noise inflated).  The two inputs are put in stamp order first
 measurement after it has arrived, or none has arrived for ``measurement_timeout_s`` of arrival
 time (steady clock), so that a measurement that is merely later than the model's sample
 (another process, another hop) is never taken for time going backwards.  The range
-(core.range_estimator.RangeEstimator) uses the distance integrated from ``drive_sample`` and the measured battery energy (integral of V*I).
+(core.range_estimator.RangeEstimator) uses the distance integrated from ``drive_sample`` and
+the measured battery energy (integral of V*I).
 
 Topics
   pack/battery_state   sensor_msgs/BatteryState   in   measured V, I (I < 0 while discharging)

@@ -46,6 +46,7 @@ validate: setup validate-venv
 	@source env.sh && python validate/validate_tum.py
 	@source env.sh && python validate/validate_ekf.py
 	@source env.sh && python validate/validate_forecast.py
+	@source env.sh && python validate/validate_online.py
 	@PYTHONPATH=bev_energy_model $(FASTSIM_VENV)/bin/python validate/fastsim_compare.py
 
 clean:

@@ -176,7 +176,31 @@ def part_sim():
     )
 
 
-def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None, seed=3):
+def _calibrated_consumption(veh, t, v, pm, delay_s=20.0):
+    """The model side of the range as the nodes give it (model_node -> model_calibration ->
+    ekf_node): core.calibration.OnlineCalibration on the preset's rows and the measured V*I,
+    the windows' consumption on the reference cycle; per sample the latest one whose window
+    ended at least delay_s before (None before the first)."""
+    from bev_energy_model.core import StreamingModel
+    from bev_energy_model.core.calibration import CalibrationConfig, OnlineCalibration
+
+    # run_pack answers each model step with the pack over it: a step mean (as bev run sets it)
+    oc = OnlineCalibration(veh, CalibrationConfig(step_mean_measurement=True), delay_s=delay_s)
+    m = StreamingModel(veh, soc0=0.95)
+    wins = []
+    for k in range(len(t)):
+        wins += oc.add_row(t[k], m.step(t[k], v[k]))
+        wins += oc.add_measurement(t[k], pm[k])
+    ends = np.array([w.time_s for w in wins])
+    out = [None] * len(t)
+    j = np.searchsorted(ends, t - delay_s, side='right') - 1
+    for k in np.flatnonzero(j >= 0):
+        w = wins[j[k]]
+        out[k] = (w.consumption_wh_per_km, w.consumption_std_wh_per_km, w.reference_cycle)
+    return out, wins
+
+
+def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None, seed=3, calibrate=False):
     ts, vs, t0 = [], [], 0.0
     for nm in names:
         c = resample(load_cycle(nm), 10.0)
@@ -203,6 +227,7 @@ def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None, seed=3):
     pm = pk['measured_voltage_v'] * pk['measured_current_a']
     e = np.concatenate([[0.0], np.cumsum(pm[1:] * np.diff(t)) / 3600.0])
     est = RangeEstimator(veh, rcfg or RangeConfig(min_soc=min_soc))
+    model = _calibrated_consumption(veh, t[: ke + 1], sim.speed_mps, pm)[0] if calibrate else None
     rows = []
     for k in range(0, ke + 1, 10):
         o = est.update(
@@ -214,6 +239,7 @@ def _range_run(veh, names, min_soc=0.05, soc0=0.95, rcfg=None, seed=3):
             r['capacity_ah'][k],
             r['capacity_variance_ah2'][k],
             r0_scale=r['r0_scale'][k],
+            model=model[k] if model is not None else None,
         )
         rows.append(
             (
@@ -273,8 +299,16 @@ def _range_report(a, D, label, switch_m=None):
 
 def part_range():
     print(f'== Range, simulation   [{CMD.format("range")}]')
+    print(
+        '  the nodes as they run (model_node estimates the calibration from the simulated pack, '
+        "ekf_node blends the calibrated model's consumption with the history by inverse "
+        'variance); "before" = the estimator before the calibration (history ramped against '
+        "the preset's UDDS consumption over 15 km)"
+    )
     veh = load_vehicle('bmw_i3_2014')
-    a, D, r, _ = _range_run(veh, ['udds'] * 22)
+    a0, D0, _, _ = _range_run(veh, ['udds'] * 22, rcfg=RangeConfig(min_soc=0.05, blend='distance'))
+    _range_report(a0, D0, 'UDDS, before')
+    a, D, r, _ = _range_run(veh, ['udds'] * 22, calibrate=True)
     print(
         f'  repeated UDDS from SOC 0.95 to 0.05: true range {D / 1000:.1f} km, final capacity '
         f'estimate {r["capacity_ah"][-1]:.2f} Ah (truth {veh.capacity_ah * 0.95:.2f} Ah, apparent '
@@ -284,7 +318,7 @@ def part_range():
     # the same drive with other sensor-noise / bias realisations of the truth pack (seed 3 above)
     rows = []
     for seed in (1, 2, 4, 5):
-        a2, D2, _, _ = _range_run(veh, ['udds'] * 22, seed=seed)
+        a2, D2, _, _ = _range_run(veh, ['udds'] * 22, seed=seed, calibrate=True)
         rows.append(_range_scores(a2, D2) + _range_scores(a2, D2, 0.1, 0.9))
     r = np.array(rows) * 100
     print(
@@ -294,7 +328,7 @@ def part_range():
         f'{r[:, 1].min():.1f}-{r[:, 1].max():.1f} %'
     )
     names = ['udds'] * 6 + ['us06'] * 20
-    a, D, r, _ = _range_run(veh, names)
+    a, D, r, _ = _range_run(veh, names, calibrate=True)
     sw = 6 * load_cycle('udds').distance_m
     print(f'  mixed UDDS x6 then US06: true range {D / 1000:.1f} km')
     _range_report(a, D, 'mixed', switch_m=sw)

@@ -85,6 +85,9 @@ def generate_launch_description():
                 'use_sim_time': use_sim_time,
                 'start_when_matched': matched(_MODEL_OUT),
             },
+            # its own power drives the simulated pack: estimate the calibration, keep the
+            # outputs open loop; the pack's samples are step means (as bev run)
+            {'calibration': 'estimate', 'measurement_is_step_mean': True},
         ],
     )
     pack = Node(

@@ -44,6 +44,12 @@ calibration (core/ekf/battery_calibration.py), and the energy model with the sam
 test mass as driven (core.forecast.TUM_TEST_MASS_KG, 1370 kg: what ``bev forecast`` uses) -
 :func:`replay_parameters`.  (A file beside the bag rather than MCAP metadata: it is the carrier
 ``bev run`` bags already have and ``bev replay`` already reads, and a user can read and edit it.)
+
+What the bag carries is what the car logged (the inputs), nothing a model computed: no
+``powertrain_state``, no ``model_calibration``.  The calibration is relative to a preset the
+user chooses at replay time (``bev replay BAG -p vehicle:=...``), so ``bev replay`` computes and
+records it (model_node learns it from the measured pack, remapped there from ``battery/state``);
+an import that wrote one would freeze one preset's estimate into the data.
 """
 
 from __future__ import annotations

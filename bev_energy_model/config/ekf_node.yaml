@@ -58,7 +58,7 @@ soc_ekf:
     # a range estimate uses the latest model_calibration from at least this much stamp time before it (it waits until the calibration stream has passed that point, so the result does not depend on which topic arrived first) [s] (range 0.0 .. 3600.0). Read-only after start.
     calibration_delay_s: 20.0
     # relative 1-sigma error of the calibrated model's reference consumption as a forecast of the driving ahead, on top of its calibration std (inverse-variance blend with the history) [1] (range 0.0 .. 10.0). Read-only after start.
-    range_model_rel_std: 0.1
+    range_model_rel_std: 0.29
     # coverage the range bounds aim at [1] (range 0.5 .. 0.999). Read-only after start.
     range_confidence: 0.9
     # publish range_estimate every N filter steps (range 1 .. 100000). Can be changed at run time.

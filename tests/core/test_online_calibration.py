@@ -70,7 +70,18 @@ def test_the_same_pairs_whatever_the_order():
         assert sorted(order) == sorted([(w, k) for k in range(n) for w in ('row', 'meas')])
         oc, wins = _feed(order, t, rows, p)
         assert oc.pending == 0 and oc.matched == n and oc.out_of_order == 0
-        results[name] = [(w.time_s, w.tag, tuple(w.calibration.values.values())) for w in wins]
+        # the reference consumption too: it carries the drive's pace and aux draw up to the
+        # window (counted as rows are matched; before, as they arrived: rows ahead changed it)
+        results[name] = [
+            (
+                w.time_s,
+                w.tag,
+                tuple(w.calibration.values.values()),
+                w.consumption_wh_per_km,
+                w.consumption_std_wh_per_km,
+            )
+            for w in wins
+        ]
     first = results.pop('row first')
     assert len(first) > 100
     for name, res in results.items():

@@ -159,6 +159,12 @@ class OnlineCalibration:
         """The reference model's row (StepResult) of the sample at ``time_s``; ``tag`` comes
         back with a window that closes at this row.  Returns the windows closed."""
         self._rows.append((float(time_s), row, tag))
+        return self._match()
+
+    def _advance(self, row) -> None:
+        """The pace and the aux draw's average up to ``row``, the row being consumed: counted
+        as rows are matched, not as they arrive, so that a window's values do not depend on
+        how far the model stream ran ahead of the measurements (callback order)."""
         dt = row.dt_s
         if dt > 0.0:
             self._pace_t += dt
@@ -168,7 +174,6 @@ class OnlineCalibration:
                 self._aux_ema = a
             else:
                 self._aux_ema += (1.0 - math.exp(-dt / self.aux_time_s)) * (a - self._aux_ema)
-        return self._match()
 
     def _match(self) -> List[WindowResult]:
         out: List[WindowResult] = []
@@ -192,6 +197,7 @@ class OnlineCalibration:
                 break
             rows.popleft()
             self._fed_t = t
+            self._advance(row)
             if p is None or not math.isfinite(p):
                 self.unmatched += 1
             else:

@@ -98,6 +98,11 @@ src_hash=$(cd "$ROOT" && find -L bev_msgs bev_energy_model -type f \
 want="$src_hash $(hash_of "$ROOT/scripts/setup.sh" "$STAMPS/pip") $MODE"
 if [ "$(cat "$STAMPS/build" 2>/dev/null)" != "$want" ] || [ ! -f "$WS/install/setup.bash" ]; then
   log "colcon build of ros2_ws ..."
+  # colcon copies the Python package (no symlink install): a module that was moved or deleted
+  # in the sources would stay importable from the old install and hide the missing import (the
+  # launch file imported a module that no longer exists and passed here, failed on a clean
+  # clone). The Python package is rebuilt from scratch (a few seconds); bev_msgs is kept.
+  rm -rf "$WS/build/bev_energy_model" "$WS/install/bev_energy_model"
   colcon_build colcon-build.txt --base-paths src
   echo "$want" > "$STAMPS/build"
 else

@@ -82,7 +82,7 @@ def main() -> int:
     out.mkdir(parents=True)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-    from bev_energy_model.nodes.pipeline import RECORDED
+    from bev_energy_model.pipeline.registry import RECORDED
 
     inproc, launched = out / 'inprocess', out / 'launch'
     w1 = _run(

@@ -35,7 +35,7 @@ from launch.conditions import IfCondition
 from launch.substitutions import IfElseSubstitution, LaunchConfiguration, NotEqualsSubstitution
 from launch_ros.actions import Node
 
-import bev_energy_model.nodes.pipeline as _pipeline  # RECORDED: the chain's topics, name:type
+from bev_energy_model.pipeline import registry as _registry  # RECORDED: the chain topics
 
 PACKAGE = 'bev_energy_model'
 
@@ -128,7 +128,7 @@ def generate_launch_description():
                 'use_sim_time': use_sim_time,
                 'log_time': log_time,
                 # the chain's topics at once; every other topic (diagnostics, /clock) when found
-                'topics': ','.join(_pipeline.RECORDED),
+                'topics': ','.join(_registry.RECORDED),
                 'regex': '.*',
             },
         ],

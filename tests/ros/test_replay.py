@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from bev_energy_model.bag.reader import BagReader
+from bev_energy_model.bag.reader import BagReader, info
 from bev_energy_model.nodes.common import stamp_to_s
 
 SCENARIO = {
@@ -51,6 +51,11 @@ def test_recorded_bag_is_complete(recorded):
     r = BagReader(bag)
     n = s['samples_published']
     assert n == 1201
+    # played at max speed, recorded on the drive's own time (issue 12, item 8): the bag spans
+    # the cycle's 600 s from its start stamp, not the few seconds the run took
+    assert r.start_ns == pytest.approx(5000e9, abs=1e6)
+    assert r.duration_ns == pytest.approx(600e9, abs=1e6)
+    assert info(bag)['log_time'][0] == 'header_stamp'
     for topic in (
         '/drive_sample',
         '/powertrain_state',
@@ -111,6 +116,8 @@ def test_replay_reproduces_the_estimates(recorded, tmp_path):
         rclpy.shutdown(context=ctx)
     assert rs['bag_missing'] == 0
     r = BagReader(out)
+    # the replay's bag is on the drive's time as well
+    assert (r.start_ns, r.duration_ns) == (BagReader(bag).start_ns, BagReader(bag).duration_ns)
     # inputs beside the new outputs
     for topic in (
         '/drive_sample',

@@ -221,6 +221,9 @@ def build_pipeline(
         rec = overrides.setdefault('recorder', {})
         rec.setdefault('output', str(record))
         rec.setdefault('overwrite', record_overwrite)
+        # faster (or slower) than real time: the bag's log time is the drive's own time
+        real_time = not player.get('max_speed') and player.get('speed_factor', 1.0) == 1.0
+        rec.setdefault('log_time', 'receive' if real_time else 'header')
         silent = _not_published(_model_mode(overrides))
         rec.setdefault('topics', ','.join(t for t in registry.RECORDED if t not in silent))
         # the player starts once the model and the recorder listen to drive_sample
@@ -298,6 +301,8 @@ def _build_replay(source: ReplaySource, out, overrides, rate, overwrite, context
     rec = overrides.setdefault('recorder', {})
     rec.setdefault('output', str(out))
     rec.setdefault('overwrite', overwrite)
+    # not at the recorded pace: the bag's log time is the drive's own time (its header stamps)
+    rec.setdefault('log_time', 'receive' if rate == 1.0 else 'header')
     # record what is played (after remapping) and the outputs of the stages that run again
     remap = dict(i.split(':=') for i in player.get('remap', '').split(',') if ':=' in i)
     excl = set(player['exclude_topics'].split(','))

@@ -57,6 +57,7 @@ _REQUIRED = {
     'replay': ['bag', '--out', 'x'],
     'simulate': ['--vehicle', 'v', '--cycle', 'c', '--out', 'x'],
     'import-tum': ['trip.csv', '--out', 'x'],
+    'forecast': ['trip.csv'],
 }
 
 BAD = [

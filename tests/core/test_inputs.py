@@ -86,7 +86,8 @@ def test_bev_simulate_refuses_negative_aux_power(tmp_path, capsys):
     from bev_energy_model.cli import main
 
     p = _csv(tmp_path, [(0, 0, 0, -1e9), (1, 1, 0, -1e9), (2, 2, 0, -1e9)])
-    rc = main(['simulate', '--vehicle', 'bmw_i3_2014', '--cycle', str(p), '--out', str(tmp_path)])
+    out = str(tmp_path / 'out')  # (not the folder that holds the input: bag/paths refuses it)
+    rc = main(['simulate', '--vehicle', 'bmw_i3_2014', '--cycle', str(p), '--out', out])
     err = capsys.readouterr().err
     assert rc == 2 and f'{p}: line 2: aux power' in err and 'negative' in err, err
     assert not (tmp_path / 'summary.json').exists()

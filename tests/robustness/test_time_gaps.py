@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip('rclpy', reason='rclpy not importable: run the tests through `make test`')
 pytestmark = pytest.mark.ros
 
-from robutil import battery, drive, powertrain  # noqa: E402
+from robutil import battery, drive, powertrain, stamp  # noqa: E402
 
 from bev_energy_model.core.inputs import MAX_GAP_S  # noqa: E402
 
@@ -154,6 +154,34 @@ def test_ekf_forward_jump_keeps_the_estimate_and_adds_no_distance(rig):
     assert set(node.counters) == {'measurement_invalid_voltage'}
     rig.assert_no_nan()
     assert math.isfinite(rig.got['range_estimate'][-1].range_m)
+
+
+def test_ekf_forward_jump_on_the_model_current(rig):
+    """Without measurements the model current drives the filter (core/input_order.py); a
+    forward stamp gap in that stream is a time-base restart too (ekf_node._run checks every
+    step the ordering returns, whichever input it takes)."""
+    from bev_energy_model.nodes.ekf_node import EkfNode
+    from bev_msgs.msg import PowertrainState
+
+    node = rig.add(EkfNode, 'soc_ekf', soc0=0.8, measurement_timeout_s=0.05)
+    rig.listen('soc_estimate')
+    pub = rig.publisher('powertrain_state', PowertrainState)
+    assert rig.connected(pub, 'soc_estimate') or rig.spin(
+        lambda: pub.get_subscription_count() >= 1
+    )
+    times = [0.0, 1.0, 2.0, 3.0, 3.0 + 1e6, 4.0 + 1e6, 5.0 + 1e6]
+    for i, t in enumerate(times):
+        m = PowertrainState(sequence=i, battery_current_a=100.0, dt_s=1.0)
+        m.header.stamp = stamp(t)
+        pub.publish(m)
+    # the first sample is the base of the timeout: every later one is stepped
+    assert rig.spin(lambda: len(rig.got['soc_estimate']) == len(times) - 1)
+    est = rig.got['soc_estimate']
+    cap = node.vehicle.capacity_ah
+    # 100 A over the 4 integrated seconds (1-3 and the two after the gap), not over 10^6 s
+    assert est[-1].soc == pytest.approx(0.8 - 100.0 * 4.0 / 3600.0 / cap, abs=1e-9)
+    assert node.time_resets == 1
+    rig.assert_no_nan()
 
 
 def test_three_nodes_declare_the_same_rule():

@@ -94,3 +94,5 @@ fraction = number(lo=0.0, hi=1.0)
 aux_power_w = number(lo=0.0, hi=lambda: _inputs().DEFAULT_LIMITS.max_aux_power_w, what=' W')
 #: a playback speed relative to real time, as the players' rate / speed_factor parameters
 speed_factor = number(lo=1e-3, hi=1e6, what='x')
+#: a vehicle mass [kg], the range of model_node's ``mass_kg`` parameter
+mass_kg = number(lo=200.0, hi=60000.0, what=' kg')

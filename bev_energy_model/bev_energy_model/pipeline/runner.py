@@ -208,9 +208,22 @@ class Pipeline:
         # the EKF has handled (estimated from, or rejected) every measurement, and the monitor has
         # seen every estimate it published
         ekf = self.nodes.get('soc_ekf')
-        return not self.with_ekf or (
-            ekf.received >= self.measurements() and m.estimates >= ekf.published
-        )
+        if not self.with_ekf:
+            return True
+        if ekf.received < self.measurements() or m.estimates < ekf.published:
+            return False
+        return self._ranges_done(ekf)
+
+    def _ranges_done(self, ekf) -> bool:
+        """The EKF's range estimates waiting for a model calibration are out: once it has every
+        calibration the model published, the last ones are released with those (nothing more is
+        coming), and the monitor has seen every range estimate."""
+        if ekf.range_pending:
+            model = self.nodes['energy_model']
+            if ekf.calibrations_received < getattr(model, 'calibrations', 0):
+                return False
+            ekf.flush_ranges_final()
+        return self.monitor.ranges >= ekf.ranges_published
 
     def rejected(self) -> int:
         """Drive samples the model rejected (by its input rules)."""
@@ -424,9 +437,16 @@ class Pipeline:
             rec.close()
         if self.error is not None:
             return False
-        if not self.done():
+        done = self.done()
+        if not done:
             self.error = 'interrupted: the ROS context was shut down (Ctrl-C?) before the end'
-        return self.done()
+            return False
+        # the end of the input: e.g. the EKF saves its state file
+        for n in self.nodes.values():
+            end = getattr(n, 'end_of_input', None)
+            if end is not None:
+                end()
+        return True
 
     def expected_in_bag(self) -> Dict[str, int]:
         """Messages of each per-sample topic the chain published, as the monitor counted them
@@ -443,6 +463,11 @@ class Pipeline:
                 '/energy_totals': m.totals_count,
             }
         )
+        model = self.nodes['energy_model']
+        if getattr(model, 'mode', 'off') != 'off':
+            want['/model_calibration'] = model.calibrations
+        if getattr(model, 'mode', 'off') == 'apply':
+            want['/model/open_loop/battery_state'] = m.states
         if self.with_pack and not self.replay:
             want.update({'/pack/truth': m.truths, '/pack/battery_state': m.truths})
         if self.with_ekf:
@@ -536,6 +561,8 @@ class Pipeline:
         }
         if resets:
             out['stage_resets'] = resets
+        if self.replay:  # what was played of what the input holds (a corrupt chunk stops it)
+            out['input'] = self.nodes['bag_player'].playback()
         rec = self.nodes.get('recorder')
         if rec is not None:
             st = rec.stats()
@@ -590,6 +617,10 @@ class Pipeline:
             out['range_lower_km'] = m.last_range.range_lower_m / 1000.0
             out['range_upper_km'] = m.last_range.range_upper_m / 1000.0
             out['range_consumption_wh_per_km'] = m.last_range.consumption_wh_per_km
+        for n in self.nodes.values():  # what a node reports of itself (the EKF's state file)
+            items = getattr(n, 'summary_items', None)
+            if items is not None:
+                out.update(items())
         # every node's effective parameters (defaults included), so that a replay can reproduce
         # this run even after a default changes
         out['parameters'] = {

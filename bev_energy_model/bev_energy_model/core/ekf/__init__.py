@@ -1,7 +1,8 @@
 """SOC EKF (no ROS): the filter, its per-battery calibrations and its persistent state.
 
     from bev_energy_model.core.ekf import (
-        SocEkf, EkfConfig, EkfOutput, run_ekf,          # the filter (soc_ekf.py)
+        SocEkf, run_ekf, EkfConfig, EkfOutput,          # the filter (soc_ekf.py,
+                                                        # config.py, output.py, rest.py)
         config_for_vehicle, BATTERY_CALIBRATIONS,               # settings per battery model
         save_state, load_state, StateLoad,              # state files (state_file.py)
         ResumeReport, STATUS_*, EVENT_*, SOC_ESTIMATE_FIELDS)
@@ -20,7 +21,8 @@ Node integration (what ekf_node / ``bev run|replay --state-file`` call)::
 """
 
 from .battery_calibration import BATTERY_CALIBRATIONS, battery_calibration_of, config_for_vehicle
-from .soc_ekf import (
+from .config import EkfConfig, arrhenius
+from .output import (
     EVENT_COLD_START,
     EVENT_DIVERGENCE,
     EVENT_NAMES,
@@ -32,13 +34,10 @@ from .soc_ekf import (
     STATUS_NO_MEASUREMENT,
     STATUS_OK,
     STATUS_REINITIALISED,
-    EkfConfig,
     EkfOutput,
     ResumeReport,
-    SocEkf,
-    arrhenius,
-    run_ekf,
 )
+from .soc_ekf import SocEkf, run_ekf
 from .state_file import (
     STATE_FORMAT,
     STATE_SCHEMA_VERSION,

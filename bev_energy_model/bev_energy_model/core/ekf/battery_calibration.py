@@ -23,7 +23,7 @@ from dataclasses import replace
 from typing import Dict, Union
 
 from ..vehicle import VehicleParams
-from .soc_ekf import EkfConfig
+from .config import EkfConfig
 
 __all__ = ['BATTERY_CALIBRATIONS', 'config_for_vehicle', 'battery_calibration_of']
 

@@ -66,6 +66,15 @@ def _ekf_rig(rig, **params):
     return node, pub
 
 
+def _retire(rig, node):
+    """Take ``node`` off the executor and destroy it: a node left running would answer the
+    next node's measurements too (its estimates among the next one's, its saves in the same
+    state file)."""
+    rig.ex.remove_node(node)
+    rig.nodes.remove(node)
+    node.destroy_node()
+
+
 def _play(rig, node, pub, t, v, i, temp, start=0):
     want = node.received + len(t) - start
     for k in range(start, len(t)):
@@ -217,9 +226,7 @@ def test_restart_drops_what_the_state_holds_and_continues_the_run(rig, tmp_path)
     saved = json.loads(path.read_text())['payload']['stamp_s']
     # saved at the first step and every 10 s of stamp time after it: the last at t[300]
     assert a.state_saves == 4 and saved == pytest.approx(t[300])
-    rig.ex.remove_node(a)
-    rig.nodes.remove(a)
-    a.destroy_node()  # gone without a final save: as after SIGKILL
+    _retire(rig, a)  # gone without a final save: as after SIGKILL
     n_before = len(rig.got['soc_estimate'])
     b, pub = _ekf_rig(rig, vehicle=TUM, state_file=str(path), state_save_period_s=10.0)
     assert b.state_status.startswith('loaded')
@@ -242,6 +249,7 @@ def test_new_drive_after_a_rest_and_a_drive_overlapping_in_time(rig, tmp_path):
     a, pub = _ekf_rig(rig, vehicle=TUM, state_file=str(path), state_resume='new_drive')
     _play(rig, a, pub, t, v, i, temp)
     a.end_of_input()
+    _retire(rig, a)
     end_soc = rig.got['soc_estimate'][-1].soc
     b, pub = _ekf_rig(rig, vehicle=TUM, state_file=str(path), state_resume='new_drive')
     t2 = t + 7200.0 + t[-1] - t[0]
@@ -251,6 +259,7 @@ def test_new_drive_after_a_rest_and_a_drive_overlapping_in_time(rig, tmp_path):
     first = rig.got['soc_estimate'][len(t)]
     assert first.status == STATUS_REINITIALISED and abs(first.soc - end_soc) < 0.05
     b.end_of_input()
+    _retire(rig, b)
     c, pub = _ekf_rig(rig, vehicle=TUM, state_file=str(path), state_resume='new_drive')
     _play(rig, c, pub, t2[:30] - 600.0, v[:30], i[:30], temp[:30])  # 10 min before the save
     assert c.resume_report.applied and c.resume_report.negative_rest

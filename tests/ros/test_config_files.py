@@ -112,9 +112,16 @@ def test_launch_file_names_only_what_exists():
     imports = {a.module for a in ast.walk(tree) if isinstance(a, ast.ImportFrom)}
     assert imports == {
         'ament_index_python.packages',
+        'bev_energy_model.pipeline',  # registry.RECORDED: what the recorder records
         'launch',
         'launch.actions',
         'launch.conditions',
         'launch.substitutions',
         'launch_ros.actions',
     }
+    # and every module it imports exists (a moved module once passed here from a stale install)
+    import importlib.util
+
+    plain = {n.name for a in ast.walk(tree) if isinstance(a, ast.Import) for n in a.names}
+    for name in imports | plain:
+        assert importlib.util.find_spec(name) is not None, name

@@ -149,12 +149,20 @@ def test_two_signals_in_quick_succession_finish_the_bag(tmp_path, signals):
     assert proc.returncode == 0, log
     _assert_complete(out, log, 1200)
     first = signal.Signals(signals[0]).name
-    assert f'{first} received: shutting down' in log, log
     if signals[0] != signals[1]:
+        # two different signals sent back to back may both be pending when the process next
+        # runs: Linux then delivers the lower-numbered one first (SIGINT before SIGTERM), so
+        # either may be the one that starts the shutdown
+        names = {signal.Signals(s).name for s in signals}
+        (started,) = [n for n in names if f'{n} received: shutting down' in log] or [None]
+        assert started is not None, log
+        (other,) = names - {started}
+        assert f'{other} received again (signal 2)' in log, log
+        assert f'shut down: {started} (2 signals' in log, log
+    else:
         # (two of the same signal sent back to back may reach the process as one: the kernel
         # keeps one pending signal of each kind)
-        assert 'received again (signal 2)' in log, log
-        assert f'shut down: {first} (2 signals' in log, log
+        assert f'{first} received: shutting down' in log, log
 
 
 def test_a_burst_of_signals_until_the_process_is_gone(tmp_path):

@@ -370,7 +370,10 @@ def test_foreign_drive_samples_during_the_run_stop_it(ros_context, short_cycle):
 def test_two_bev_runs_on_one_domain(short_cycle, tmp_path):
     """The second `bev run` on the domain refuses to start (exit 2, one line naming the topic
     and ROS_DOMAIN_ID) without feeding the first; the first goes on and says it saw a foreign
-    publisher come and go."""
+    publisher come and go.  When endpoint discovery is slower than the second's start window
+    (FOREIGN_SETTLE_S; seen once in three full-suite runs on this loaded 2-core machine), the
+    second starts, and the first message of one in the other stops both with the cross-talk
+    error: never a silent mix-up, never exit 0."""
     out = tmp_path / 'a'
     first = subprocess.Popen(
         [
@@ -393,6 +396,19 @@ def test_two_bev_runs_on_one_domain(short_cycle, tmp_path):
         second = _bev(
             'run', '--cycle', short_cycle, '--out', tmp_path / 'b', '--no-record', timeout=120
         )
+        if second.returncode != 2:  # discovery was slower than the second's start window
+            _, err1 = first.communicate(timeout=120)
+            for code, err in ((first.returncode, err1), (second.returncode, second.stderr)):
+                errs = [ln for ln in err.splitlines() if 'error:' in ln]
+                assert code == 1 and 'Traceback' not in err, err[-2000:]
+                assert any('another process publishes' in ln for ln in errs), err[-2000:]
+                assert any('ROS_DOMAIN_ID' in ln for ln in errs), err[-2000:]
+            for o in (out, tmp_path / 'b'):
+                s = json.loads((o / 'summary.json').read_text())
+                assert 'another process publishes' in s['error'], s['error']
+                # the other's samples are counted as foreign, never as a negative loss
+                assert min(v for v in s.values() if isinstance(v, int)) >= 0, s
+            return
         assert first.poll() is None, first.communicate()[1][-2000:]
         first.send_signal(signal.SIGINT)
         _, err1 = first.communicate(timeout=120)

@@ -235,20 +235,21 @@ class Pipeline(ChainWatch):
                         if what is not None:
                             self.error = self._stall_error(now - moved, what)
                             break
-                    if now - last_graph >= GRAPH_CHECK_S:
+                    # data not ours: at once (a few counter comparisons, every iteration)
+                    err = self._foreign_samples()
+                    if err is None and now - last_graph >= GRAPH_CHECK_S:
                         last_graph = now
-                        err = self._foreign_samples()  # data not ours: at once
                         found = self.foreign_publishers()
                         if found and foreign_since is None:
                             foreign_since = now
                         elif not found and foreign_since is not None:
                             self._log_foreign_left(now - foreign_since)
                             foreign_since = None
-                        if err is None and found and now - foreign_since > FOREIGN_TOLERANCE_S:
+                        if found and now - foreign_since > FOREIGN_TOLERANCE_S:
                             err = self.foreign_error(found)
-                        if err:
-                            self.error = err
-                            break
+                    if err:
+                        self.error = err
+                        break
                 try:
                     self.executor.spin_once(timeout_sec=0.05)
                 except KeyboardInterrupt:  # Ctrl-C: stop here, the summary says what ran

@@ -41,11 +41,13 @@ bench: setup validate-venv
 	@source env.sh && python bench/bench_pipeline.py
 	@source env.sh && python bench/bench_bag.py
 	@source env.sh && python bench/bench_calibration.py
+	@source env.sh && python bench/bench_route.py
 
 validate: setup validate-venv
 	@source env.sh && python validate/validate_tum.py
 	@source env.sh && python validate/validate_ekf.py
 	@source env.sh && python validate/validate_forecast.py
+	@source env.sh && python validate/validate_route.py
 	@PYTHONPATH=bev_energy_model $(FASTSIM_VENV)/bin/python validate/fastsim_compare.py
 
 clean:

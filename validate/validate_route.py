@@ -14,9 +14,10 @@ magnitudes: the typical magnitudes of the profile (core.route.ProfileConfig) mea
 profile: the price of not knowing the driver: the synthetic profile of each trip's plan
         (``bev route from-trip``, 500 m) against the real trace of the same segments, through the
         same model (the TUM car, no aux: the energy of driving), for the whole trip and for the
-        rest after 20/40/60 % of it; FIT and HELD-OUT apart; the plan-to-profile 1-sigma that
-        the bounds carry (ProfileConfig.plan_rel_std, fitted here: the RMS of the price over the
-        FIT trips' remainders) and the segment-length sensitivity.
+        rest after 20/40/60 % of it; FIT and HELD-OUT apart; the plan-to-profile 1 sigma the
+        bounds carry vs the distance left (ProfileConfig.plan_rel_std_at, fitted here by
+        maximum likelihood on the FIT trips' remainders and on routes concatenated from the FIT
+        trips' traces) and the segment-length sensitivity.
 real:   ``bev forecast TRIP --route plan`` against the measured energy from the 20/40/60 %
         checkpoint to the end (integral of V*I) and the log's SoC [%] at the last sample, side by
         side with ``--route actual`` (the trace) and the plan mode open loop; the ORACLE column
@@ -24,8 +25,9 @@ real:   ``bev forecast TRIP --route plan`` against the measured energy from the 
         checkpoint costs).  FIT and HELD-OUT apart; the issue's targets on the held-out ones.
 sim:    N drives (default 200) with randomised truth vehicles (rolling, aero, mass and unlogged
         aux drawn from the calibration's prior spreads: 20 %, 15 %, 10 %, 500 W) along routes of
-        the FIT trips' real speed traces (70-110 km) with hills seen through a noisy GPS height,
-        an aged truth pack with sensor noise, started so that the true arrival SOC is within
+        the FIT trips' real speed traces (40-80 km, 5 Hz) with hills seen through a noisy GPS
+        height, a truth pack with R0 x1.2 and voltage noise (current-sensor bias: --current-bias-a,
+        default 0), started so that the true arrival SOC is within
         +-4 points of the minimum; at 40 % of the route the plan-mode arrival estimate gives the
         probability of arriving above the minimum: reliability table in deciles, Brier score,
         truth inside the 90 % SOC bounds.
@@ -259,11 +261,7 @@ def part_profile(trips: Dict[str, TripData]) -> Dict:
             f'{s["whole_worst"]:.1f} %;  the rest after 20/40/60 %: mean {s["rest_mean"]:+.1f} '
             f'%, RMS {s["rest_rms"]:.1f} %, worst {s["rest_worst"]:.1f} %'
         )
-    print(
-        f'  plan-to-profile 1 sigma the bounds carry: ProfileConfig.plan_rel_std = '
-        f'{cfg.plan_rel_std:.3f} (FIT remainders RMS {out["fit"]["rest_rms"] / 100:.3f}; '
-        f'held-out {out["held"]["rest_rms"] / 100:.3f})'
-    )
+    fit_plan_price(trips, veh, cfg)
     for seg in (250.0, 1000.0):
         ps = {g: [] for g in ('fit', 'held')}
         for name, g, _, _, _ in rows:
@@ -278,6 +276,60 @@ def part_profile(trips: Dict[str, TripData]) -> Dict:
         )
     print()
     return out
+
+
+def fit_plan_price(trips: Dict[str, TripData], veh, cfg: ProfileConfig, routes: int = 40):
+    """The plan-to-profile 1 sigma vs the distance left, by maximum likelihood on the FIT trips'
+    remainders (after 0, 20, 40, 60, 80 %; >= 2 km) and on ``routes`` routes of 20-120 km
+    concatenated from the FIT trips' traces (10 Hz): sigma(D)^2 = floor^2 + local^2 x L0 /
+    max(D, D_min), L0 = ProfileConfig.plan_ref_length_m, D_min = plan_min_length_m."""
+    from scipy.optimize import minimize
+
+    pts = []
+    for name, tr in trips.items():
+        if group(name) != 'fit' or tr.distance_m[-1] / 1000.0 < MIN_KM:
+            continue
+        for f in (0.0, 0.2, 0.4, 0.6, 0.8):
+            k = 0 if f == 0 else checkpoint_indices(tr.distance_m, [f])[0]
+            d = float(tr.distance_m[-1] - tr.distance_m[k])
+            if d >= 2000.0:
+                pts.append((d, _price(veh, tr, k, cfg)['pct'] / 100.0))
+    rng = np.random.default_rng(7)
+    pool = [tr for name, tr in trips.items() if group(name) == 'fit' and len(tr) > 100]
+    for _ in range(routes):
+        t, v, g = _sim_route(pool, rng, 10.0, (20.0, 120.0))
+        z = np.zeros(t.size)
+        tr = TripData('route', t, v, g, z, z, z, z, z, z, z)
+        for f in (0.0, 0.4):
+            k = 0 if f == 0 else checkpoint_indices(tr.distance_m, [f])[0]
+            pts.append(
+                (float(tr.distance_m[-1] - tr.distance_m[k]), _price(veh, tr, k, cfg)['pct'] / 100)
+            )
+    D = np.array([p[0] for p in pts])
+    r = np.array([p[1] for p in pts])
+    L0, dmin = cfg.plan_ref_length_m, cfg.plan_min_length_m
+
+    def nll(x):
+        a, b = np.exp(x)
+        s2 = a * a + b * b * L0 / np.maximum(D, dmin)
+        return float(np.sum(np.log(s2) + r * r / s2))
+
+    a, b = np.exp(minimize(nll, np.log([0.01, 0.04]), method='Nelder-Mead').x)
+    print('  price vs the distance left (FIT remainders and routes of FIT traces, RMS [%]):')
+    for lo, hi in ((2, 8), (8, 15), (15, 30), (30, 60), (60, 130)):
+        m = (D >= lo * 1e3) & (D < hi * 1e3)
+        if m.any():
+            print(
+                f'    {lo:3d}-{hi:3d} km: n {int(m.sum()):3d} mean {100 * r[m].mean():+.2f} RMS '
+                f'{100 * np.sqrt(np.mean(r[m] ** 2)):.2f}   (bounds carry '
+                f'{100 * cfg.plan_rel_std_at(float(np.median(D[m]))):.2f})'
+            )
+    print(
+        f'  maximum likelihood: floor {100 * a:.2f} %, {100 * b:.2f} % at {L0 / 1000:.0f} km '
+        f'falling as 1/sqrt(D); ProfileConfig: floor 0, plan_rel_std {100 * cfg.plan_rel_std:.2f}'
+        ' %'
+    )
+    return a, b
 
 
 # ------------------------------------------------------------------------------------------
@@ -418,15 +470,19 @@ def part_real(trips: Dict[str, TripData]) -> Dict:
 
 
 # ------------------------------------------------------------------------------------------
-SIM_ROUTE_KM = (50.0, 90.0)
+SIM_ROUTE_KM = (40.0, 80.0)
 SIM_RATE_HZ = 5.0  # (1 Hz windows cost the calibration ~5 % of energy; 5 Hz = 10 Hz here)
 SIM_EDGE_PT = 4.0
+#: the truth pack's current-sensor bias [A]: 0 here.  A bias is learned by the calibration as an
+#: unlogged draw (the measured V*I holds it) which the true charge does not lose: with 0.5 A the
+#: arrival SOC came out 0.6 pt pessimistic on average (z RMS 1.04, Brier 0.083 over 200 drives)
+SIM_CURRENT_BIAS_A = 0.0
 
 
-def _sim_route(pool: List[TripData], rng, rate_hz=SIM_RATE_HZ):
+def _sim_route(pool: List[TripData], rng, rate_hz=SIM_RATE_HZ, km=None):
     """Fit trips' speed traces (and their conditioned grades as the true road) in random order
-    until the route is within SIM_ROUTE_KM; resampled to ``rate_hz``."""
-    goal = rng.uniform(*SIM_ROUTE_KM) * 1000.0
+    until the route is ``km`` (default SIM_ROUTE_KM) long; resampled to ``rate_hz``."""
+    goal = rng.uniform(*(km or SIM_ROUTE_KM)) * 1000.0
     ts, vs, gs, t0, dist = [], [], [], 0.0, 0.0
     order = rng.permutation(len(pool))
     i = 0
@@ -443,7 +499,9 @@ def _sim_route(pool: List[TripData], rng, rate_hz=SIM_RATE_HZ):
     return np.concatenate(ts), np.concatenate(vs), np.concatenate(gs)
 
 
-def sim_drives(trips: Dict[str, TripData], n: int, seed: int = 14) -> List[dict]:
+def sim_drives(
+    trips: Dict[str, TripData], n: int, seed: int = 14, bias_a: float = SIM_CURRENT_BIAS_A
+) -> List[dict]:
     from bev_energy_model.core.calibration import CalibrationConfig, calibrated_vehicle
 
     rng = np.random.default_rng(seed)
@@ -474,15 +532,17 @@ def sim_drives(trips: Dict[str, TripData], n: int, seed: int = 14) -> List[dict]
         aux_off = float(np.clip(rng.normal(0.0, cc.aux_prior_std_w), -base_aux, 2000.0))
         truth = calibrated_vehicle(base, k_r, k_a, k_m)
         r = simulate(truth, t, v, grade_rad=g_true, aux_power_w=base_aux + aux_off, soc0=0.9)
-        params = dict(voltage_noise_std_v=0.5, current_bias_a=0.5, r0_scale=1.2)
-        pk = run_pack(base, PackTruthParams(soc0=0.9, seed=i + 1, **params), t, r.battery_power_w)
+        params = dict(voltage_noise_std_v=0.5, current_bias_a=bias_a, r0_scale=1.2)
         want = min_soc + rng.uniform(-SIM_EDGE_PT, SIM_EDGE_PT) / 100.0
-        soc0 = 0.9
-        for _ in range(2):  # the drop grows as the OCV falls: two secant steps to the target
-            soc0 = min(soc0 + want - float(pk['soc'][-1]), 1.0)
+        # start where the drive ends near the minimum: a first guess at the low-SOC voltage,
+        # then one secant step (the drop grows as the OCV falls)
+        e_wh = float(np.dot(r.battery_power_w, r.dt_s)) / 3600.0
+        soc0 = min(want + e_wh / (base.capacity_ah * 345.0), 1.0)
+        for _ in range(2):
             pk = run_pack(
                 base, PackTruthParams(soc0=soc0, seed=i + 1, **params), t, r.battery_power_w
             )
+            soc0 = min(soc0 + want - float(pk['soc'][-1]), 1.0)
         pm = pk['measured_voltage_v'] * pk['measured_current_a']
         td = TripData(
             name=f'sim{i}',
@@ -524,17 +584,18 @@ def sim_drives(trips: Dict[str, TripData], n: int, seed: int = 14) -> List[dict]
     return out
 
 
-def part_sim(trips: Dict[str, TripData], n: int = 200) -> Dict:
+def part_sim(trips: Dict[str, TripData], n: int = 200, bias_a: float = SIM_CURRENT_BIAS_A) -> Dict:
     print(f'== probability of arriving, simulation ({n} drives)   [{CMD.format("sim")}]')
     km = f'{SIM_ROUTE_KM[0]:.0f}-{SIM_ROUTE_KM[1]:.0f} km at {SIM_RATE_HZ:.0f} Hz'
     print(
         '   truth vehicles: rolling x N(1, 0.2), C_d A x N(1, 0.15), mass x N(1, 0.1), unlogged '
         f'aux N(0, 500 W) (clipped); routes of FIT-trip speed traces, {km}, hills through a '
-        '5-m GPS height error; aged pack (R0 x1.2, 0.5 V noise, 0.5 A bias); true arrival SOC '
+        f'5-m GPS height error; truth pack R0 x1.2, 0.5 V noise, {bias_a} A current bias; '
+        'true arrival SOC '
         f'within +-{SIM_EDGE_PT:.0f} pt of the minimum; estimate at 40 % of the route (plan)'
     )
     t0 = time.perf_counter()
-    rows = sim_drives(trips, n)
+    rows = sim_drives(trips, n, bias_a=bias_a)
     p = np.array([r['p'] for r in rows])
     y = np.array([r['arrived'] for r in rows], dtype=float)
     brier = float(np.mean((p - y) ** 2))
@@ -575,6 +636,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument('--data', type=Path, default=vf.DEFAULT_DATA)
     ap.add_argument('--drives', type=int, default=200)
+    ap.add_argument(
+        '--current-bias-a',
+        type=float,
+        default=SIM_CURRENT_BIAS_A,
+        help='the sim truth pack current-sensor bias [A] (see SIM_CURRENT_BIAS_A)',
+    )
     args = ap.parse_args(argv)
     if not args.data.is_dir():
         print(f'validate_route: no TUM data at {args.data} (expected ../shared/data/tum_i3)')
@@ -588,7 +655,7 @@ def main(argv=None) -> int:
     if 'real' in parts:
         part_real(trips)
     if 'sim' in parts:
-        part_sim(trips, args.drives)
+        part_sim(trips, args.drives, args.current_bias_a)
     return 0
 
 

@@ -18,6 +18,12 @@ Prediction (battery terminal energy from the checkpoint to the end, + = discharg
         + rolling_cold(d) * Phi_cold + (decaying aux start-up is in aux ahead)
         - g_bar M g h                                   (the height error at the checkpoint)
 
+``route='plan'`` (``bev forecast --route plan``): the rest is predicted from the plan of what is
+left (``core.route.plan_from_trace``: per segment length, elevations, mean speed and stops, not
+the trace) driven as ``core.route``'s synthetic speed profile by ``core.arrival.ArrivalEstimator``
+(the same terms as below, plus the plan-to-profile price in the bounds); the JSON contract is the
+same.
+
 ``--no-calibration`` (``calibrate=False``) is the same chain with the preset's parameters and no
 unlogged draw (the prior, i.e. open loop).  The end SOC starts at the EKF's SOC (basis: the
 vehicle's ``capacity_ah``; for the TUM car 61.8 Ah, the basis of the log's ``SoC [%]``) and

@@ -42,7 +42,11 @@ What this profile does not know - the driver's own speed fluctuations, the slowd
 stop, the exact stop positions - is the price of not knowing the driver: measured per trip by
 ``validate/validate_route.py --part profile`` (the synthetic profile against the real trace of the
 same segments, through the same model) and carried into the arrival bounds
-(``ProfileConfig.plan_rel_std``).
+(``ProfileConfig.plan_rel_std_at``: 4.4 % at 10 km of plan left, falling as 1/sqrt(distance):
+the errors of the segments are independent along the road).
+
+Energy cost of the profile itself: 0.3-0.5 % from a 10-Hz trace of the same speed curve (ramps
+at 1-s steps; tests/core/test_route.py), far below the price of not knowing the driver.
 """
 
 from __future__ import annotations
@@ -375,16 +379,17 @@ class _Ramps:
     def down(self, v):
         return np.interp(v, self.v, self.Tb), np.interp(v, self.v, self.Db)
 
-    def speeds(self, u: float, v: float, n: int) -> np.ndarray:
+    def times(self, u: float, v: float) -> Tuple[float, float]:
+        """(T(u), T(v)) on the ramp table of the direction u -> v (scalars)."""
+        T = self.Ta if v >= u else self.Tb
+        return float(np.interp(u, self.v, T)), float(np.interp(v, self.v, T))
+
+    def speeds(self, u: float, v: float, n: int, tu=None, tv=None) -> np.ndarray:
         """n + 1 speeds of a ramp u -> v at equal time steps (the first is u)."""
-        if v >= u:
-            T, tab = self.Ta, self.Ta
-            t0, t1 = np.interp(u, self.v, T), np.interp(v, self.v, T)
-            tt = np.linspace(t0, t1, n + 1)
-            return np.interp(tt, tab, self.v)
-        t0, t1 = np.interp(u, self.v, self.Tb), np.interp(v, self.v, self.Tb)
-        tt = np.linspace(t0, t1, n + 1)
-        return np.interp(tt, self.Tb, self.v)
+        T = self.Ta if v >= u else self.Tb
+        if tu is None:
+            tu, tv = self.times(u, v)
+        return np.interp(np.linspace(tu, tv, n + 1), T, self.v)
 
 
 _RAMPS_CACHE: dict = {}
@@ -563,12 +568,14 @@ def speed_profile(
 
 def _ramp_chunk(R, cfg, u, v, f=1.0):
     """(dt, speed) of the samples after u of a ramp to v (steepened by f)."""
-    t, _ = R.ramp(np.array([u]), np.array([v]))
-    t = float(t[0]) / f
-    if t <= 0 or abs(v - u) < 1e-9:
+    if abs(v - u) < 1e-9:
+        return [], []
+    tu, tv = R.times(u, v)
+    t = abs(tv - tu) / f
+    if t <= 0:
         return [], []
     k = max(1, int(math.ceil(t / cfg.ramp_step_s - 1e-9)))
-    sp = R.speeds(u, v, k)[1:]
+    sp = R.speeds(u, v, k, tu, tv)[1:]
     return [t / k] * k, sp.tolist()
 
 

@@ -20,7 +20,7 @@ orders of magnitude slower on this chain and stalled its flow control and its la
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 import sys
 import time
@@ -32,7 +32,7 @@ from rclpy.parameter import Parameter
 
 from bev_energy_model.errors import StartupError
 from bev_energy_model.pipeline import registry
-from bev_energy_model.pipeline.overrides import Overrides
+from bev_energy_model.pipeline.overrides import Overrides, parse_overrides, resolve_overrides
 from bev_energy_model.pipeline.runner import Monitor, Pipeline, execute
 
 #: how long the stages may take to discover each other [s]
@@ -60,6 +60,20 @@ def replay_nodes(with_ekf: bool) -> List[str]:
     return [n for n in registry.REPLAY_NODES if with_ekf or n != 'soc_ekf']
 
 
+def _model_mode(overrides) -> str:
+    """The energy model's ``calibration`` setting in these overrides (else its default)."""
+    from bev_energy_model.pipeline.overrides import declared_defaults
+
+    mode = overrides.get('energy_model', {}).get('calibration')
+    return mode if mode is not None else declared_defaults('energy_model')['calibration']
+
+
+def _not_published(mode: str):
+    """The energy model's topics (``name:type``) it does not publish in calibration ``mode``."""
+    every = registry.node('energy_model').outputs
+    return set(every) - set(registry.model_outputs(mode))
+
+
 # --- the input of a replay --------------------------------------------------------------------
 @dataclass
 class ReplaySource:
@@ -72,10 +86,15 @@ class ReplaySource:
     names: Dict[str, str]  # fully qualified name -> recorded name
     measurement: Optional[str]
     soc_ref: Optional[float]
+    #: recorded names not to play, and why (a definition that is not ours, a name our nodes
+    #: use with another type)
+    unplayable: Dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def open(cls, bag) -> ReplaySource:
-        """Open ``bag``; a bag that cannot be read or has no drive samples is a StartupError."""
+        """Open and check ``bag`` (bag.verify: the topics the model and the EKF consume have
+        their type, our definition, and decodable messages); a bag that cannot be read, has no
+        drive samples or fails a check is a StartupError (one line)."""
         from bev_energy_model.bag.reader import BagError, BagReader
 
         try:
@@ -89,6 +108,7 @@ class ReplaySource:
                     f'{bag}: no /drive_sample topic to replay (has {", ".join(sorted(names))})'
                 )
             meas = next((t for t in registry.MEASUREMENT_TOPICS if t in names), None)
+            unplayable = _check_input(reader, names, meas)
             soc_ref = None
             if '/reference/bms_soc' in names:  # a real trip: the model starts at the BMS SoC
                 ref = [names['/reference/bms_soc']]
@@ -99,7 +119,7 @@ class ReplaySource:
         except BaseException:
             reader.close()
             raise
-        return cls(reader, names, meas, soc_ref)
+        return cls(reader, names, meas, soc_ref, unplayable)
 
     @property
     def path(self) -> str:
@@ -115,6 +135,50 @@ class ReplaySource:
 
     def close(self) -> None:
         self.reader.close()
+
+
+#: names our replay nodes use with a type of their own (besides the consumed inputs, checked by
+#: bag.verify, and the outputs, which are never played)
+_FIXED_TYPES = {
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/rosout': 'rcl_interfaces/msg/Log',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+}
+
+
+def _check_input(reader, names: Dict[str, str], meas: Optional[str]) -> Dict[str, str]:
+    """The consumed topics must be right (StartupError otherwise); returns the other recorded
+    topics that must not be played: known types whose recorded definition is not ours (their
+    bytes would be re-recorded under our definition) and names our nodes use with another type."""
+    from bev_energy_model.bag import schema
+    from bev_energy_model.bag.reader import BagError
+    from bev_energy_model.bag.verify import definition_matches, verify_topic
+
+    consumed = {'/drive_sample': ('bev_msgs/msg/DriveSample', 'the energy model')}
+    if meas is not None:
+        consumed[meas] = ('sensor_msgs/msg/BatteryState', 'the EKF')
+    for full, (typ, who) in consumed.items():
+        try:
+            verify_topic(reader, names[full], typ, who)
+        except BagError as exc:
+            raise StartupError(str(exc)) from None
+    skip: Dict[str, str] = {}
+    for full, name in names.items():
+        if full in consumed or full in registry.REPLAY_OUTPUTS:
+            continue
+        info = reader.topics[name]
+        fixed = _FIXED_TYPES.get(full)
+        if fixed is not None and info.type != fixed:
+            skip[name] = f'type {info.type}, but our nodes use {full} as {fixed}'
+            continue
+        try:
+            schema.message_class(info.type)
+        except schema.SchemaError:
+            continue  # not installed: the player skips it with its own warning
+        why = definition_matches(info, info.type)
+        if why is not None:
+            skip[name] = f'{info.type}: {why}'
+    return skip
 
 
 # --- the builders -----------------------------------------------------------------------------
@@ -143,20 +207,29 @@ def build_pipeline(
     )
     player.setdefault('flow_control_topic', last[0])
     player.setdefault('flow_control_type', last[1])
+    # the simulated pack is driven by the model's own power: the calibration is estimated and
+    # published, the outputs stay open loop (applying it would feed it back into the pack);
+    # without a pack there is nothing to calibrate from
+    model = overrides.setdefault('energy_model', {})
+    model.setdefault('calibration', 'estimate' if with_pack else 'off')
+    # pack_sim answers each model step with the pack over that step: a step mean, not a sample
+    model.setdefault('measurement_is_step_mean', True)
+    mode = _model_mode(overrides)
     # the player starts once the model listens (the monitor is matched before the player is added)
     player.setdefault('wait_for_subscribers', 1)
     if record:
         rec = overrides.setdefault('recorder', {})
         rec.setdefault('output', str(record))
         rec.setdefault('overwrite', record_overwrite)
-        rec.setdefault('topics', ','.join(registry.RECORDED))
+        silent = _not_published(_model_mode(overrides))
+        rec.setdefault('topics', ','.join(t for t in registry.RECORDED if t not in silent))
         # the player starts once the model and the recorder listen to drive_sample
         player['wait_for_subscribers'] = max(player.get('wait_for_subscribers', 1), 2)
     # powertrain_state feeds the monitor and the pack simulator (or, without it, the player's
     # flow control), and the EKF (model-current fallback); pack/battery_state feeds the EKF
     subscribers = {'powertrain_state': 2 + (1 if with_ekf else 0)}
     if with_ekf:
-        subscribers['pack/battery_state'] = 1
+        subscribers['pack/battery_state'] = 1 + (mode != 'off')
     return _assemble(
         'pipeline',
         names,
@@ -164,7 +237,8 @@ def build_pipeline(
         context,
         publishers=['powertrain_state', 'energy_totals']
         + (['pack/truth'] if with_pack else [])
-        + (['soc_estimate'] if with_ekf else []),
+        + (['soc_estimate'] if with_ekf else [])
+        + (['model_calibration'] if with_ekf and _model_mode(overrides) != 'off' else []),
         subscribers=subscribers,
         with_pack=with_pack,
         with_ekf=with_ekf,
@@ -200,7 +274,8 @@ def _build_replay(source: ReplaySource, out, overrides, rate, overwrite, context
     player = overrides.setdefault('bag_player', {})
     player.setdefault('bag', source.path)
     player.setdefault(
-        'exclude_topics', ','.join(raw[t] for t in registry.REPLAY_OUTPUTS if t in raw)
+        'exclude_topics',
+        ','.join([raw[t] for t in registry.REPLAY_OUTPUTS if t in raw] + list(source.unplayable)),
     )
     if source.measurement == '/battery/state':
         player.setdefault('remap', f'{raw["/battery/state"]}:=/pack/battery_state')
@@ -232,14 +307,18 @@ def _build_replay(source: ReplaySource, out, overrides, rate, overwrite, context
         if name not in excl
     ]
     stages = [n for n in registry.REPLAYED_STAGES if with_ekf or n != 'soc_ekf']
-    outputs = [t for n in stages for t in registry.node(n).outputs]
+    silent = _not_published(_model_mode(overrides))
+    outputs = [t for n in stages for t in registry.node(n).outputs if t not in silent]
     rec.setdefault('topics', ','.join(played + outputs))
+    calibrating = with_ekf and _model_mode(overrides) != 'off'
     return _assemble(
         'replay',
         replay_nodes(with_ekf),
         overrides,
         context,
-        publishers=['powertrain_state'] + (['soc_estimate'] if with_ekf else []),
+        publishers=['powertrain_state']
+        + (['soc_estimate'] if with_ekf else [])
+        + (['model_calibration'] if calibrating else []),
         subscribers={},
         extra={'bag_player': {'reader': source.reader}},
         with_pack=False,
@@ -347,10 +426,62 @@ def _wait_for_graph(
 
 
 # --- the `pipeline` executable ----------------------------------------------------------------
+def ros_param_items(argv: List[str]) -> List[str]:
+    """The ``NAME:=VALUE`` (or ``NODE:NAME:=VALUE``) items of ``-p``/``--param`` inside the
+    ``--ros-args`` sections of a command line."""
+    items: List[str] = []
+    inside = False
+    it = iter(argv)
+    for a in it:
+        if a == '--ros-args':
+            inside = True
+        elif a == '--':
+            inside = False
+        elif inside and a in ('-p', '--param'):
+            item = next(it, None)
+            if item is not None:
+                items.append(item)
+    return items
+
+
+USAGE = """usage: ros2 run bev_energy_model pipeline [-h] [--ros-args -p NAME:=VALUE ...]
+
+The whole chain in one process (cycle player -> energy model -> pack simulator -> EKF) with the
+nodes' defaults, the player as fast as the consumers keep up; ends by itself after the last
+sample and prints the summary as `key: value` lines. A `-p NAME:=VALUE` after --ros-args goes to
+every node that declares NAME. For per-node parameters, recording and named scenarios use
+`bev run` (bev run --help).
+
+options:
+  -h, --help  show this help and exit
+"""
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """``ros2 run bev_energy_model pipeline [--ros-args -p name:=value ...]``: the demo chain
-    with the nodes' defaults (player at max speed), summary printed as ``key: value`` lines."""
-    code, ok, s = execute(build_pipeline, args=args if args is not None else sys.argv)
+    with the nodes' defaults (player at max speed), summary printed as ``key: value`` lines.
+    ``-h``/``--help`` prints the usage; any other argument outside ``--ros-args`` is an error
+    (exit 2), never silently ignored."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(args if args is not None else sys.argv)
+    own = remove_ros_args(args=argv)[1:]
+    if any(a in ('-h', '--help') for a in own):
+        print(USAGE, end='')
+        return 0
+    if own:
+        print(f'pipeline: error: unrecognized arguments: {" ".join(own)}', file=sys.stderr)
+        print(USAGE.splitlines()[0], file=sys.stderr)
+        return 2
+    # --ros-args -p values beat the builder's own defaults (max_speed, flow control, ...): rclpy
+    # would let the overrides the builder passes win over the global ones
+    try:
+        given = parse_overrides(ros_param_items(argv))
+        resolved = resolve_overrides(given, pipeline_nodes(True, True, False))
+    except StartupError as exc:
+        print(f'pipeline: error: {exc}', file=sys.stderr)
+        return 2
+    code, ok, s = execute(lambda: build_pipeline(resolved), args=argv)
     for k, v in s.items():
         print(f'{k}: {v:.6g}' if isinstance(v, float) else f'{k}: {v}')
     return code if code else (0 if ok else 1)

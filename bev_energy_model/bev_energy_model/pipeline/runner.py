@@ -129,9 +129,22 @@ class Pipeline:
         # the EKF has handled (estimated from, or rejected) every measurement, and the monitor has
         # seen every estimate it published
         ekf = self.nodes.get('soc_ekf')
-        return not self.with_ekf or (
-            ekf.received >= measurements and self.monitor.estimates >= ekf.published
-        )
+        if not self.with_ekf:
+            return True
+        if ekf.received < measurements or self.monitor.estimates < ekf.published:
+            return False
+        return self._ranges_done(ekf)
+
+    def _ranges_done(self, ekf) -> bool:
+        """The EKF's range estimates waiting for a model calibration are out: once it has every
+        calibration the model published, the last ones are released with those (nothing more is
+        coming), and the monitor has seen every range estimate."""
+        if ekf.range_pending:
+            model = self.nodes['energy_model']
+            if ekf.calibrations_received < getattr(model, 'calibrations', 0):
+                return False
+            ekf.flush_ranges_final()
+        return self.monitor.ranges >= ekf.ranges_published
 
     def rejected(self) -> int:
         """Drive samples the model rejected (by its input rules)."""
@@ -162,7 +175,13 @@ class Pipeline:
         if rec is not None:
             rec.drain()
             rec.close()
-        return self.done()
+        done = self.done()
+        if done:  # the end of the input: e.g. the EKF saves its state file
+            for n in self.nodes.values():
+                end = getattr(n, 'end_of_input', None)
+                if end is not None:
+                    end()
+        return done
 
     def expected_in_bag(self) -> Dict[str, int]:
         """Messages of each per-sample topic the chain published, as the monitor counted them
@@ -179,6 +198,11 @@ class Pipeline:
                 '/energy_totals': m.totals_count,
             }
         )
+        model = self.nodes['energy_model']
+        if getattr(model, 'mode', 'off') != 'off':
+            want['/model_calibration'] = model.calibrations
+        if getattr(model, 'mode', 'off') == 'apply':
+            want['/model/open_loop/battery_state'] = m.states
         if self.with_pack and not self.replay:
             want.update({'/pack/truth': m.truths, '/pack/battery_state': m.truths})
         if self.with_ekf:
@@ -216,6 +240,8 @@ class Pipeline:
             'lost_samples': (st.samples_published - m.states - self.rejected()) if st else None,
             'wall_time_s': self.wall_s,
         }
+        if self.replay:  # what was played of what the input holds (a corrupt chunk stops it)
+            out['input'] = self.nodes['bag_player'].playback()
         rec = self.nodes.get('recorder')
         if rec is not None:
             st = rec.stats()
@@ -250,6 +276,10 @@ class Pipeline:
             out['range_lower_km'] = m.last_range.range_lower_m / 1000.0
             out['range_upper_km'] = m.last_range.range_upper_m / 1000.0
             out['range_consumption_wh_per_km'] = m.last_range.consumption_wh_per_km
+        for n in self.nodes.values():  # what a node reports of itself (the EKF's state file)
+            items = getattr(n, 'summary_items', None)
+            if items is not None:
+                out.update(items())
         # every node's effective parameters (defaults included), so that a replay can reproduce
         # this run even after a default changes
         out['parameters'] = {

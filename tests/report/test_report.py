@@ -186,7 +186,8 @@ def sim_report(sim_bag, tmp_path_factory):
 # -- simulated run ---------------------------------------------------------------------------
 def test_sim_figures(sim_report):
     out, s = sim_report
-    assert set(s['figures']) == ALL_FIGURES and not s['figures_skipped']
+    # no route (bev run --route): no arrival figure (tests/ros/test_route_pipeline.py draws it)
+    assert set(s['figures']) == ALL_FIGURES and set(s['figures_skipped']) == {'arrival.png'}
     check_pngs(out, ALL_FIGURES)
     md = (out / 'summary.md').read_text()
     for text in (
@@ -319,6 +320,7 @@ def test_imported_trip_reports_what_it_can(trip_bag, tmp_path, capsys):
         'range.png',
         'energy_breakdown.png',
         'calibration.png',  # import-tum carries the inputs; bev replay computes the calibration
+        'arrival.png',
     }
     check_pngs(out, s['figures'])
     assert {'powertrain_state', 'energy_totals', 'soc_estimate', 'range_estimate'} <= set(

@@ -42,6 +42,8 @@ def _cases(tmp, bag):
         ),
         ('bag_player_node', [ra, '-p', f'bag:={bag}', '-p', 'rate:=0.0'], 'rate'),
         ('bag_player_node', [ra, '-p', f'bag:={bag}', '-p', 'window:=many'], 'window'),
+        ('arrival_node', [ra, '-p', 'min_soc:=2.0'], 'min_soc'),
+        ('arrival_node', [ra, '-p', f'route_file:={tmp / "no_route.csv"}'], 'route_file'),
         ('pipeline', [ra, '-p', 'soc0:=2.0'], 'soc0'),
         ('pipeline', [ra, '-p', 'max_accel_mps2:=abc'], 'max_accel_mps2'),
         (

@@ -87,7 +87,7 @@ def test_launch_file_names_only_what_exists():
     # the launch file starts what `bev run` runs in one process
     assert sorted(
         kw.value.value for c in nodes for kw in c.keywords if kw.arg == 'executable'
-    ) == sorted(n.executable for n in registry.NODES if n.run)
+    ) == sorted(n.executable for n in registry.NODES if n.run and not n.option)
     for call in nodes:
         kw = {k.arg: k.value for k in call.keywords}
         exe = kw['executable'].value
@@ -112,6 +112,7 @@ def test_launch_file_names_only_what_exists():
     imports = {a.module for a in ast.walk(tree) if isinstance(a, ast.ImportFrom)}
     assert imports == {
         'ament_index_python.packages',
+        'bev_energy_model.pipeline',  # registry.RECORDED: the topics it records
         'launch',
         'launch.actions',
         'launch.conditions',

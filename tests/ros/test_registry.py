@@ -14,6 +14,8 @@ def test_registry_entry_matches_the_node(ros_context, spec, tmp_path):
     extra = {
         'recorder': [Parameter('output', value=str(tmp_path / 'bag'))],
         'bag_player': [Parameter('bag', value=str(_small_bag(tmp_path)))],
+        # with a plan file it publishes the plan (latched) beside its estimates
+        'arrival': [Parameter('route_file', value=str(_small_route(tmp_path)))],
     }.get(spec.name, [])
     node = registry.node_class(spec.name)(
         spec.name, context=ros_context, parameter_overrides=extra
@@ -38,16 +40,33 @@ def _small_bag(tmp_path):
     return path
 
 
+def _small_route(tmp_path):
+    path = tmp_path / 'route.csv'
+    path.write_text('length_m,grade_rad,speed_mps,stops\n1000,0,10,0\n')
+    return path
+
+
 def test_derived_lists():
     assert registry.RUN_NODES == (
         'cycle_player',
         'energy_model',
         'pack_sim',
         'soc_ekf',
+        'arrival',  # only with --route
         'recorder',
     )
-    assert registry.REPLAY_NODES == ('bag_player', 'energy_model', 'soc_ekf', 'recorder')
+    assert registry.REPLAY_NODES == (
+        'bag_player',
+        'energy_model',
+        'soc_ekf',
+        'arrival',
+        'recorder',
+    )
+    assert registry.option_nodes(('route',)) == ('arrival',) and registry.option_nodes() == ()
     assert registry.REPLAYED_STAGES == ('energy_model', 'soc_ekf')
+    # with --route the recorded plan and estimates are replaced, without they are played
+    assert not {'/route_plan', '/arrival_estimate'} & set(registry.REPLAY_OUTPUTS)
+    assert {'/route_plan', '/arrival_estimate'} <= set(registry.replay_outputs(('route',)))
     # a replay never plays what it computes itself, and plays the measured pack
     assert '/pack/battery_state' not in registry.REPLAY_OUTPUTS
     assert {'/powertrain_state', '/soc_estimate', '/bag_player/status', '/clock'} <= set(

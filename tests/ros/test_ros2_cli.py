@@ -19,6 +19,7 @@ import yaml
 
 PACKAGE = 'bev_energy_model'
 EXECUTABLES = (
+    'arrival_node',
     'bag_player_node',
     'bev',
     'cycle_player_node',

@@ -69,6 +69,14 @@ def register(sub):
         help="don't start from the energy_model / soc_ekf parameters that `bev run` "
         'saved in BAG/summary.json (default: use them; -p overrides single values)',
     )
+    p.add_argument(
+        '--route',
+        default=None,
+        metavar='ROUTE.csv',
+        help='a route plan (bev route from-trip / the plan CSV): the arrival node publishes it '
+        'latched on route_plan and its arrival estimates at 1 Hz of drive time; both recorded '
+        '(in place of any recorded ones; several bags: the same plan for each)',
+    )
     p.add_argument('--timeout-s', type=float, default=3600.0, help='give up after this long')
     p.set_defaults(func=main)
 
@@ -154,11 +162,21 @@ def _replay_one(args, bag: str, out_path: str) -> int:
     )
     from bev_energy_model.pipeline.runner import execute
 
+    route = getattr(args, 'route', None)
     try:  # before any work: never the input (resolved; its folder for a .mcap), only a bag
-        check_bag_output(out_path, overwrite=args.overwrite, inputs=[bag])
+        check_bag_output(
+            out_path, overwrite=args.overwrite, inputs=[bag] + ([route] if route else [])
+        )
     except OutputError as exc:
         print(f'bev replay: error: {exc}', file=sys.stderr)
         return 2
+    if route is not None:
+        from bev_energy_model.commands.run import route_error
+
+        why = route_error(route)
+        if why:
+            print(f'bev replay: error: {why}', file=sys.stderr)
+            return 2
     try:
         given = parse_overrides(args.params, nodes=registry.REPLAY_NODES)
     except StartupError as exc:
@@ -173,7 +191,7 @@ def _replay_one(args, bag: str, out_path: str) -> int:
     for name, why in source.unplayable.items():
         print(f'bev replay: warning: not playing {name}: {why}', file=sys.stderr)
     try:
-        overrides = resolve_overrides(given, replay_nodes(source.with_ekf))
+        overrides = resolve_overrides(given, replay_nodes(source.with_ekf, route is not None))
     except StartupError as exc:
         source.close()
         print(f'error: {exc}', file=sys.stderr)
@@ -208,7 +226,7 @@ def _replay_one(args, bag: str, out_path: str) -> int:
         state_file_overrides(overrides, args.state_file)
     code, ok, s = execute(
         lambda: build_replay(
-            source, out_path, overrides, rate=args.rate, overwrite=args.overwrite
+            source, out_path, overrides, rate=args.rate, overwrite=args.overwrite, route=route
         ),
         timeout_s=args.timeout_s,
     )

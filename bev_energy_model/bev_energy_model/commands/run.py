@@ -71,8 +71,28 @@ def register(sub):
         'start), saved at the end of a complete run; the cycle is then stamped after the saved '
         'state when that lies ahead of the clock (runs faster than real time end in the future)',
     )
+    p.add_argument(
+        '--route',
+        default=None,
+        metavar='ROUTE.csv',
+        help='a route plan (bev route from-trip / the plan CSV): the arrival node publishes it '
+        'latched on route_plan and its arrival estimates at 1 Hz of drive time; both recorded',
+    )
     p.add_argument('--timeout-s', type=float, default=3600.0, help='give up after this long')
     p.set_defaults(func=main)
+
+
+def route_error(route) -> Optional[str]:
+    """Why ``route`` cannot be used (one line), or None: read once before any work (the node
+    reads it again)."""
+    from bev_energy_model.core.route import PlanError, read_plan_csv
+
+    try:
+        read_plan_csv(route)
+    except (PlanError, OSError, ValueError) as exc:
+        text = str(exc)
+        return f'--route: {text}' if str(route) in text else f'--route {route}: {text}'
+    return None
 
 
 def state_file_overrides(overrides, path) -> None:
@@ -107,12 +127,20 @@ def main(args) -> int:
 
     try:  # before any work: a bag folder of ours (or a new one), never an input, writable
         check_run_output(
-            args.out, args.overwrite, not args.no_record, file_inputs(args.cycle, args.vehicle)
+            args.out,
+            args.overwrite,
+            not args.no_record,
+            file_inputs(args.cycle, args.vehicle, *([args.route] if args.route else [])),
         )
     except OutputError as exc:
         print(f'bev run: error: {exc}', file=sys.stderr)
         return 2
-    nodes = pipeline_nodes(record=not args.no_record)
+    if args.route is not None:
+        why = route_error(args.route)
+        if why:
+            print(f'bev run: error: {why}', file=sys.stderr)
+            return 2
+    nodes = pipeline_nodes(record=not args.no_record, route=args.route is not None)
     try:
         # the user's -p first (a name without a node reaches every node that has it), then the
         # command's defaults for what the user left open; resolved once, the builder takes them
@@ -166,7 +194,10 @@ def main(args) -> int:
     out = Path(args.out)
     code, ok, s = execute(
         lambda: build_pipeline(
-            overrides, record=None if args.no_record else str(out), record_overwrite=args.overwrite
+            overrides,
+            record=None if args.no_record else str(out),
+            record_overwrite=args.overwrite,
+            route=args.route,
         ),
         timeout_s=args.timeout_s,
     )
@@ -234,6 +265,15 @@ def format_summary(s) -> str:
         lines.append(
             'EKF events       '
             + ', '.join(f'{k.replace("_", " ")} {v}' for k, v in s['ekf_events'].items())
+        )
+    arr = s.get('arrival')
+    if arr:
+        lines.append(
+            f'arrival          {arr["status"]} ({arr["plan_id"] or "plan"}): '
+            f'{arr["distance_to_go_m"] / 1000:.2f} km to go, SOC on arrival '
+            f'{arr["soc_at_arrival"]:.4f} [{arr["soc_at_arrival_lower"]:.4f}, '
+            f'{arr["soc_at_arrival_upper"]:.4f}], P(>= {arr["min_soc"]:.2f}) '
+            f'{arr["probability_arrival"]:.3f}, {arr["estimates"]} estimates'
         )
     if 'bag' in s:
         lines.append(

@@ -15,7 +15,8 @@ bev_msgs/ModelCalibration, when a node publishes it; without it the preset prior
 temperature's steady demand (without aux power in the drive samples: the preset's aux power).
 
 Topics
-  route_plan              bev_msgs/RoutePlan        in   latched (reliable, transient-local)
+  route_plan              bev_msgs/RoutePlan        in   latched (reliable, transient-local);
+                                                         out (latched) with ``route_file``
   soc_estimate            bev_msgs/SocEstimate      in   SOC and its variance
   drive_sample            bev_msgs/DriveSample      in   speed -> distance; aux power, ambient
   model_calibration       bev_msgs/ModelCalibration in   optional: the calibration now
@@ -38,6 +39,12 @@ negative or above max_speed_mps), ``drive_sample_stamp_not_increasing``, ``soc_e
 (non-finite SOC or variance); a stamp more than ``time_jump_reset_s`` back restarts the distance
 (a looped bag: the plan's origin restarts with it).
 
+``route_file`` (a plan CSV, ``bev route from-trip``): the node reads it at start-up (a file that
+cannot be read or driven is a start-up error) and publishes it latched on ``route_plan``, as a
+navigation stack would; it takes it, like any plan, from its own subscription (``bev run`` /
+``bev replay --route ROUTE.csv`` set it, and the builder waits until the node holds it before the
+drive starts).  A plan without ``start_distance_m`` starts where the car is when it arrives.
+
 Costs: a new plan builds the profile and runs the chain once (~0.1-0.5 s for 200 km: the
 callback blocks for that long); an estimate is ~0.1 ms (bench/bench_route.py).
 """
@@ -46,6 +53,7 @@ from __future__ import annotations
 
 import bisect
 from collections import deque
+from dataclasses import replace
 import math
 import time
 from typing import List, Optional
@@ -60,7 +68,7 @@ from bev_energy_model.core.arrival import (
     prior_calibration,
 )
 from bev_energy_model.core.forecast import ForecastConfig
-from bev_energy_model.core.route import PlanError, RoutePlan, RouteSegment
+from bev_energy_model.core.route import PlanError, RoutePlan, RouteSegment, read_plan_csv
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.common import (
     Counters,
@@ -142,6 +150,28 @@ PARAMS = [
         'm/s',
         lo=1.0,
         hi=200.0,
+    ),
+    Param(
+        'mass_kg',
+        -1.0,
+        "vehicle mass in place of the preset's mass_kg (as model_node's: the calibration's mass "
+        "factor is relative to it); -1 = the preset's",
+        'kg',
+        lo=-1.0,
+        hi=60000.0,
+        validate=lambda v: (
+            None
+            if v == -1.0 or 200.0 <= v <= 60000.0
+            else 'mass_kg must be -1 or in [200, 60000] kg'
+        ),
+        read_only=True,
+    ),
+    Param(
+        'route_file',
+        '',
+        'route plan CSV (bev route from-trip) published latched on route_plan at start-up and '
+        "used as the plan; '' = wait for a plan on route_plan",
+        read_only=True,
     ),
     time_jump_reset_param('restarts the distance driven (and an origin-at-stamp plan with it)'),
     qos_depth_param(),
@@ -256,6 +286,14 @@ class ArrivalNode(Node):
             self.vehicle = load_vehicle(p['vehicle'])
         except (PresetError, OSError) as exc:
             raise StartupError(str(exc)) from None
+        if p['mass_kg'] > 0:
+            self.vehicle = replace(self.vehicle, mass_kg=float(p['mass_kg']))
+        self._own_plan = None
+        if p['route_file']:
+            try:
+                self._own_plan = plan_to_msg(read_plan_csv(p['route_file']))
+            except (PlanError, OSError, ValueError) as exc:
+                raise StartupError(f'route_file {p["route_file"]}: {exc}') from None
         fc = ForecastConfig(confidence=p['confidence'])
         self.config = ArrivalConfig(
             forecast=fc, min_soc=None if p['min_soc'] < 0 else p['min_soc']
@@ -266,12 +304,14 @@ class ArrivalNode(Node):
         self.create_subscription(
             RoutePlanMsg, 'route_plan', guarded(self, self.counters, self._on_plan), latched_qos()
         )
-        self.create_subscription(
-            SocEstimate, 'soc_estimate', guarded(self, self.counters, self._on_soc), qos
-        )
-        self.create_subscription(
-            DriveSample, 'drive_sample', guarded(self, self.counters, self._on_drive), qos
-        )
+        self._inputs = [
+            self.create_subscription(
+                SocEstimate, 'soc_estimate', guarded(self, self.counters, self._on_soc), qos
+            ),
+            self.create_subscription(
+                DriveSample, 'drive_sample', guarded(self, self.counters, self._on_drive), qos
+            ),
+        ]
         self.create_subscription(
             ModelCalibration,
             'model_calibration',
@@ -286,6 +326,8 @@ class ArrivalNode(Node):
                 qos,
             )
         self.received = 0
+        self.soc_received = 0
+        self.drive_received = 0
         self.published = 0
         self.plans_received = 0
         self.plans_rejected = 0
@@ -314,6 +356,9 @@ class ArrivalNode(Node):
             self._diag_extra,
             not_rejections=('nonfinite_output',),
         )
+        if self._own_plan is not None:  # latched: late subscribers (a recorder) get it too
+            self._plan_pub = self.create_publisher(RoutePlanMsg, 'route_plan', latched_qos())
+            self._plan_pub.publish(self._own_plan)
 
     # -- diagnostics ---------------------------------------------------------------------------
     def _diag_extra(self, end_of_period: bool):
@@ -389,6 +434,7 @@ class ArrivalNode(Node):
 
     def _on_drive(self, msg: DriveSample):
         self.received += 1
+        self.drive_received += 1
         t = stamp_to_s(msg.header.stamp)
         v = msg.speed_mps
         if not (math.isfinite(t) and math.isfinite(v) and 0 <= v <= self.params['max_speed_mps']):
@@ -444,6 +490,7 @@ class ArrivalNode(Node):
     # -- other inputs --------------------------------------------------------------------------
     def _on_soc(self, msg: SocEstimate):
         self.received += 1
+        self.soc_received += 1
         if not (math.isfinite(msg.soc) and math.isfinite(msg.soc_variance)):
             return self._reject('soc_estimate_invalid', f'soc_estimate ignored: soc {msg.soc!r}')
         first = self._soc is None
@@ -463,6 +510,55 @@ class ArrivalNode(Node):
     def _on_battery(self, msg: BatteryState):
         tb = msg.temperature
         self._battery_c = float(tb) if math.isfinite(tb) else None
+
+    # -- the pipeline's view --------------------------------------------------------------------
+    def ready(self) -> bool:
+        """The inputs are matched and the own plan (``route_file``) is held: the builder spins
+        until this holds before the drive starts."""
+        if self._own_plan is not None and self.plans_received == 0:
+            return False
+        return all(s.get_publisher_count() >= 1 for s in self._inputs)
+
+    def flush_final(self) -> None:
+        """The end of the input: the estimates still waiting for a later drive sample are made
+        with the last distance driven (nothing more is coming)."""
+        while self._pending:
+            _, header, soc, var = self._pending.popleft()
+            self._emit(header, self.distance_m, soc, var)
+
+    def summary_items(self):
+        """The last estimate for the run's summary (``arrival``)."""
+        e = self.last
+        if e is None:
+            return {}
+        return {
+            'arrival': {
+                'status': _STATUS.get(e.status, str(e.status)),
+                'message': e.message,
+                'plan_id': e.plan_id,
+                'estimates': self.published,
+                'calibrated': bool(e.calibrated),
+                'stamp_s': stamp_to_s(e.header.stamp),
+                **{
+                    k: float(getattr(e, k))
+                    for k in (
+                        'progress_m',
+                        'plan_length_m',
+                        'distance_to_go_m',
+                        'energy_to_go_wh',
+                        'energy_to_go_lower_wh',
+                        'energy_to_go_upper_wh',
+                        'soc_now',
+                        'soc_at_arrival',
+                        'soc_at_arrival_lower',
+                        'soc_at_arrival_upper',
+                        'min_soc',
+                        'probability_arrival',
+                        'margin_m',
+                    )
+                },
+            }
+        }
 
     # -- plans ---------------------------------------------------------------------------------
     def _on_plan(self, msg: RoutePlanMsg):
@@ -487,6 +583,8 @@ class ArrivalNode(Node):
         if self._plan_msg is None:
             return  # _anchor found it behind the car and answered
         header = msg.header if t > 0 else self._last_header
+        if header is None:
+            return  # no input time yet to stamp an answer with: the first input answers
         self._emit(header, self.distance_m, self._soc, self._soc_var)
 
     def _anchor(self):

@@ -3,6 +3,9 @@ executable.
 
 :func:`build_pipeline`: cycle player -> energy model -> pack simulator -> EKF (+ recorder).
 :func:`build_replay`: bag player (inputs of a recorded drive) -> energy model -> EKF + recorder.
+Either with ``route`` (``--route ROUTE.csv``): + the arrival node, which publishes the plan latched
+on ``route_plan`` and its ``arrival_estimate`` at 1 Hz of drive time (both recorded); it gets the
+energy model's vehicle and mass, and the drive starts once it holds the plan.
 Both go through one node-spawning loop (every override must name a declared parameter) and one
 discovery wait (the source joins the executor once every consumer is matched, so no stage misses
 the first samples).  Overrides come per node, as ``overrides.resolve_overrides`` returns them:
@@ -41,11 +44,11 @@ DISCOVERY_TIMEOUT_S = 10.0
 
 # --- which nodes ------------------------------------------------------------------------------
 def pipeline_nodes(
-    with_pack: bool = True, with_ekf: bool = True, record: bool = False
+    with_pack: bool = True, with_ekf: bool = True, record: bool = False, route: bool = False
 ) -> List[str]:
     """The nodes :func:`build_pipeline` creates, in registry order (the EKF observes the
-    simulated pack: no pack, no EKF)."""
-    off = set()
+    simulated pack: no pack, no EKF; the arrival node only with a route and the EKF)."""
+    off = set() if route and with_pack and with_ekf else set(registry.option_nodes(('route',)))
     if not with_pack:
         off |= {'pack_sim', 'soc_ekf'}
     if not with_ekf:
@@ -55,9 +58,46 @@ def pipeline_nodes(
     return [n for n in registry.RUN_NODES if n not in off]
 
 
-def replay_nodes(with_ekf: bool) -> List[str]:
-    """The nodes :func:`build_replay` creates (the EKF only when the bag has measurements)."""
-    return [n for n in registry.REPLAY_NODES if with_ekf or n != 'soc_ekf']
+def replay_nodes(with_ekf: bool, route: bool = False) -> List[str]:
+    """The nodes :func:`build_replay` creates (the EKF only when the bag has measurements, the
+    arrival node only with a route)."""
+    off = set() if route else set(registry.option_nodes(('route',)))
+    return [n for n in registry.REPLAY_NODES if (with_ekf or n != 'soc_ekf') and n not in off]
+
+
+def _route_overrides(overrides, route: str) -> None:
+    """The arrival node's defaults: the route file, and the energy model's vehicle and mass
+    (the calibration's factors are relative to them; -p arrival:... overrides)."""
+    arr = overrides.setdefault('arrival', {})
+    arr.setdefault('route_file', str(route))
+    model = overrides.get('energy_model', {})
+    for k in ('vehicle', 'mass_kg'):
+        if k in model:
+            arr.setdefault(k, model[k])
+
+
+def _route_recorded() -> List[str]:
+    """What the recorder records of the arrival node: its estimates (typed: subscribed at
+    once) and the plan by name only, so that the recorder subscribes with the publisher's QoS
+    (transient-local: the plan, published once at start-up, is in its history)."""
+    return [
+        t if not t.startswith('route_plan:') else 'route_plan'
+        for t in registry.node('arrival').outputs
+    ]
+
+
+def _route_ready(nodes, executor, timeout_s: float = DISCOVERY_TIMEOUT_S) -> None:
+    """Spin until the arrival node holds its plan and its inputs are matched."""
+    node = nodes.get('arrival')
+    if node is None:
+        return
+    deadline = time.monotonic() + timeout_s
+    while not node.ready():
+        if time.monotonic() > deadline:
+            raise StartupError(
+                f'arrival: no route plan held or inputs not matched within {timeout_s:g} s'
+            )
+        executor.spin_once(timeout_sec=0.01)
 
 
 def _model_mode(overrides) -> str:
@@ -189,11 +229,15 @@ def build_pipeline(
     context=None,
     record: Optional[str] = None,
     record_overwrite: bool = False,
+    route: Optional[str] = None,
 ) -> Pipeline:
     """Create the nodes (player in max_speed mode unless overridden) on one executor.
-    ``overrides``: {node: {param: value}} (resolved; not modified)."""
+    ``overrides``: {node: {param: value}} (resolved; not modified); ``route``: a plan CSV for
+    the arrival node."""
     with_ekf = with_ekf and with_pack  # the EKF observes the simulated pack
-    names = pipeline_nodes(with_pack, with_ekf, bool(record))
+    if route and not with_ekf:
+        raise StartupError('a route needs the EKF (the arrival estimate starts from its SOC)')
+    names = pipeline_nodes(with_pack, with_ekf, bool(record), bool(route))
     overrides = {k: dict(v) for k, v in (overrides or {}).items()}
     player = overrides.setdefault('cycle_player', {})
     player.setdefault('max_speed', True)
@@ -217,6 +261,8 @@ def build_pipeline(
     mode = _model_mode(overrides)
     # the player starts once the model listens (the monitor is matched before the player is added)
     player.setdefault('wait_for_subscribers', 1)
+    if route:
+        _route_overrides(overrides, route)
     if record:
         rec = overrides.setdefault('recorder', {})
         rec.setdefault('output', str(record))
@@ -225,9 +271,14 @@ def build_pipeline(
         real_time = not player.get('max_speed') and player.get('speed_factor', 1.0) == 1.0
         rec.setdefault('log_time', 'receive' if real_time else 'header')
         silent = _not_published(_model_mode(overrides))
-        rec.setdefault('topics', ','.join(t for t in registry.RECORDED if t not in silent))
+        topics = [t for t in registry.RECORDED if t not in silent]
+        if route:
+            topics += _route_recorded()
+        rec.setdefault('topics', ','.join(topics))
         # the player starts once the model and the recorder listen to drive_sample
         player['wait_for_subscribers'] = max(player.get('wait_for_subscribers', 1), 2)
+    if route:  # ... and the arrival node
+        player['wait_for_subscribers'] = player.get('wait_for_subscribers', 1) + 1
     # powertrain_state feeds the monitor and the pack simulator (or, without it, the player's
     # flow control), and the EKF (model-current fallback); pack/battery_state feeds the EKF
     subscribers = {'powertrain_state': 2 + (1 if with_ekf else 0)}
@@ -255,30 +306,43 @@ def build_replay(
     rate: Optional[float] = None,
     overwrite: bool = False,
     context=None,
+    route: Optional[str] = None,
 ) -> Pipeline:
     """Re-run the model and the EKF over a recorded drive: a bag player plays the inputs
     (drive samples, the measured pack, and every other recorded topic but the ones computed
     here), and the recorder writes inputs and new outputs into ``out``.  As fast as the EKF
     keeps up (flow control on the measurements), or at ``rate`` x the recorded time.
     ``bag``: a path, or the :class:`ReplaySource` the command opened (then read no more);
-    ``overrides``: {node: {param: value}} (resolved; not modified)."""
+    ``overrides``: {node: {param: value}} (resolved; not modified); ``route``: a plan CSV for
+    the arrival node (the recorded route_plan and arrival_estimate are then not played)."""
     source = bag if isinstance(bag, ReplaySource) else ReplaySource.open(bag)
     try:
-        return _build_replay(source, out, overrides, rate, overwrite, context)
+        return _build_replay(source, out, overrides, rate, overwrite, context, route)
     except BaseException:
         source.close()
         raise
 
 
-def _build_replay(source: ReplaySource, out, overrides, rate, overwrite, context) -> Pipeline:
+def _build_replay(
+    source: ReplaySource, out, overrides, rate, overwrite, context, route=None
+) -> Pipeline:
     raw = source.names
     with_ekf = source.with_ekf
+    if route and not with_ekf:
+        raise StartupError(
+            f'{source.path}: --route needs the measured pack (the arrival estimate starts from '
+            "the EKF's SOC), and the bag has none"
+        )
+    options = ('route',) if route else ()
     overrides = {k: dict(v) for k, v in (overrides or {}).items()}
     player = overrides.setdefault('bag_player', {})
     player.setdefault('bag', source.path)
     player.setdefault(
         'exclude_topics',
-        ','.join([raw[t] for t in registry.REPLAY_OUTPUTS if t in raw] + list(source.unplayable)),
+        ','.join(
+            [raw[t] for t in registry.replay_outputs(options) if t in raw]
+            + list(source.unplayable)
+        ),
     )
     if source.measurement == '/battery/state':
         player.setdefault('remap', f'{raw["/battery/state"]}:=/pack/battery_state')
@@ -297,7 +361,10 @@ def _build_replay(source: ReplaySource, out, overrides, rate, overwrite, context
     else:
         player.setdefault('max_speed', False)
         player.setdefault('rate', float(rate))
-    player.setdefault('wait_for_subscribers', 2)  # the model (or EKF) and the recorder
+    # the model (or EKF) and the recorder (and the arrival node on drive_sample)
+    player.setdefault('wait_for_subscribers', 3 if route else 2)
+    if route:
+        _route_overrides(overrides, route)
     rec = overrides.setdefault('recorder', {})
     rec.setdefault('output', str(out))
     rec.setdefault('overwrite', overwrite)
@@ -314,11 +381,13 @@ def _build_replay(source: ReplaySource, out, overrides, rate, overwrite, context
     stages = [n for n in registry.REPLAYED_STAGES if with_ekf or n != 'soc_ekf']
     silent = _not_published(_model_mode(overrides))
     outputs = [t for n in stages for t in registry.node(n).outputs if t not in silent]
+    if route:
+        outputs += _route_recorded()
     rec.setdefault('topics', ','.join(played + outputs))
     calibrating = with_ekf and _model_mode(overrides) != 'off'
     return _assemble(
         'replay',
-        replay_nodes(with_ekf),
+        replay_nodes(with_ekf, bool(route)),
         overrides,
         context,
         publishers=['powertrain_state']
@@ -359,6 +428,7 @@ def _assemble(
             if s.role == 'stage':
                 executor.add_node(nodes[s.name])
         _wait_for_graph(label, monitor, executor, publishers, subscribers)
+        _route_ready(nodes, executor)
         executor.add_node(nodes[source.name])
     except BaseException:
         _destroy(list(nodes.values()) + ([monitor] if monitor is not None else []))

@@ -26,8 +26,9 @@ class NodeSpec:
     """One node: default name (also the NODE of ``-p NODE:PARAM:=VALUE``), executable (console
     script and module ``bev_energy_model.nodes.<executable>``), class, what it does (the title of
     its config file), role, whether ``bev run`` / ``bev replay`` create it, the data topics it
-    publishes (``name:pkg/msg/Type``: per sample; the model's calibration per window) and its
-    latched status topic."""
+    publishes (``name:pkg/msg/Type``: per sample; the model's calibration per window), its
+    latched status topic, and the command option that creates it (``option``: ``route`` = only
+    with ``--route ROUTE.csv``; '' = always)."""
 
     name: str
     executable: str
@@ -38,6 +39,7 @@ class NodeSpec:
     replay: bool
     outputs: Tuple[str, ...] = ()
     status: str = ''
+    option: str = ''
 
     @property
     def module(self) -> str:
@@ -121,9 +123,14 @@ NODES: Tuple[NodeSpec, ...] = (
         'ArrivalNode',
         'arrival estimate along a route plan',
         'stage',
-        run=False,  # bev run / bev replay --route ROUTE.csv: not wired yet
-        replay=False,
-        outputs=('arrival_estimate:bev_msgs/msg/ArrivalEstimate',),
+        run=True,
+        replay=True,
+        # the plan it publishes latched from its route_file, and its estimates
+        outputs=(
+            'route_plan:bev_msgs/msg/RoutePlan',
+            'arrival_estimate:bev_msgs/msg/ArrivalEstimate',
+        ),
+        option='route',  # bev run / bev replay --route ROUTE.csv
     ),
     NodeSpec(
         'recorder',
@@ -138,15 +145,22 @@ NODES: Tuple[NodeSpec, ...] = (
 
 _BY_NAME = {n.name: n for n in NODES}
 
-#: the nodes ``bev run`` (and ``ros2 run bev_energy_model pipeline``) can create
+#: the nodes ``bev run`` can create (those with an ``option`` only when it is given)
 RUN_NODES: Tuple[str, ...] = tuple(n.name for n in NODES if n.run)
-#: the nodes ``bev replay`` can create
+#: the nodes ``bev replay`` can create (likewise)
 REPLAY_NODES: Tuple[str, ...] = tuple(n.name for n in NODES if n.replay)
 #: the stages a replay runs again (their recorded parameters are reused, their outputs computed)
-REPLAYED_STAGES: Tuple[str, ...] = tuple(n.name for n in NODES if n.replay and n.role == 'stage')
-#: what ``bev run`` records (``name:type``: the recorder subscribes without waiting for discovery)
+#: without options (the arrival node's, with --route, see :func:`replay_outputs`)
+REPLAYED_STAGES: Tuple[str, ...] = tuple(
+    n.name for n in NODES if n.replay and n.role == 'stage' and not n.option
+)
+#: what ``bev run`` (``ros2 run bev_energy_model pipeline``, the launch file) records without
+#: options (``name:type``: the recorder subscribes without waiting for discovery)
 RECORDED: Tuple[str, ...] = tuple(
-    t for n in NODES if n.run for t in n.outputs + ((n.status,) if n.status else ())
+    t
+    for n in NODES
+    if n.run and not n.option
+    for t in n.outputs + ((n.status,) if n.status else ())
 )
 #: /clock, published by a player with ``publish_clock``
 CLOCK_TOPIC = '/clock'
@@ -156,6 +170,22 @@ REPLAY_OUTPUTS: Tuple[str, ...] = (
     + tuple('/' + n.status.split(':')[0] for n in NODES if n.status)
     + (CLOCK_TOPIC,)
 )
+
+
+def option_nodes(options: Tuple[str, ...] = ()) -> Tuple[str, ...]:
+    """The nodes of the given command options (``('route',)``: the arrival node)."""
+    return tuple(n.name for n in NODES if n.option and n.option in options)
+
+
+def replay_outputs(options: Tuple[str, ...] = ()) -> Tuple[str, ...]:
+    """REPLAY_OUTPUTS plus the topics of the option nodes created (``--route``: the recorded
+    route_plan and arrival_estimate are replaced by the new ones; without it they are played as
+    recorded, like any other input topic)."""
+    return REPLAY_OUTPUTS + tuple(
+        '/' + t.split(':')[0] for s in option_nodes(options) for t in _BY_NAME[s].outputs
+    )
+
+
 #: where the measured pack can be in an input bag: the pack simulator's (``bev run``) or
 #: ``bev import-tum``'s topic (bag/tum_import.py); the EKF listens on the first
 MEASUREMENT_TOPICS: Tuple[str, ...] = ('/pack/battery_state', '/battery/state')

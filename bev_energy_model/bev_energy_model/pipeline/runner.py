@@ -121,6 +121,7 @@ class Pipeline:
                 return False
             measurements = st.samples_published
         else:
+            drives = st.samples_published
             if self.monitor.states < st.samples_total - self.rejected():
                 return False
             if self.with_pack and self.monitor.truths < self.monitor.states:
@@ -133,7 +134,18 @@ class Pipeline:
             return True
         if ekf.received < measurements or self.monitor.estimates < ekf.published:
             return False
-        return self._ranges_done(ekf)
+        return self._ranges_done(ekf) and self._arrival_done(ekf, drives)
+
+    def _arrival_done(self, ekf, drives: int) -> bool:
+        """The arrival node (with --route) has every drive sample and SOC estimate; the
+        estimates still waiting for a later drive sample are then made (nothing more comes)."""
+        arr = self.nodes.get('arrival')
+        if arr is None:
+            return True
+        if arr.drive_received < drives or arr.soc_received < ekf.published:
+            return False
+        arr.flush_final()
+        return True
 
     def _ranges_done(self, ekf) -> bool:
         """The EKF's range estimates waiting for a model calibration are out: once it has every
@@ -213,6 +225,10 @@ class Pipeline:
                     '/range_estimate': m.ranges,
                 }
             )
+        arr = self.nodes.get('arrival')
+        if arr is not None:  # its latched plan (from route_file) and its estimates
+            want['/route_plan'] = 1
+            want['/arrival_estimate'] = arr.published
         rec = self.nodes.get('recorder')
         if rec is not None:  # only what the recorder was told to record (`topics`, regex)
             want = {t: n for t, n in want.items() if rec.wants(t)}

@@ -133,6 +133,29 @@ TOPICS: Dict[str, Tuple[str, Tuple[str, ...]]] = {
             'consumption_std_wh_per_km',
         ),
     ),
+    # the arrival node (bev run / bev replay --route): optional, not listed as missing
+    'arrival_estimate': (
+        'bev_msgs/msg/ArrivalEstimate',
+        (
+            'status',
+            'calibrated',
+            'progress_m',
+            'plan_length_m',
+            'distance_to_go_m',
+            'energy_to_go_wh',
+            'energy_to_go_lower_wh',
+            'energy_to_go_upper_wh',
+            'soc_now',
+            'soc_at_arrival',
+            'soc_at_arrival_lower',
+            'soc_at_arrival_upper',
+            'soc_at_arrival_std',
+            'min_soc',
+            'probability_arrival',
+            'margin_m',
+            'confidence',
+        ),
+    ),
     # the preset's battery beside the calibrated chain (model_node, calibration apply)
     'model/open_loop/battery_state': (
         'sensor_msgs/msg/BatteryState',

@@ -508,6 +508,58 @@ def fig_calibration(data: BagData, s: Dict[str, Any]):
     return fig
 
 
+def fig_arrival(data: BagData, s: Dict[str, Any]):
+    """The arrival estimate along the route plan over the drive: the predicted SOC on arrival
+    with its bounds against the minimum and the truth / BMS SOC at the end of the drive, and the
+    probability of arriving above the minimum."""
+    ae = data.get('arrival_estimate')
+    if ae is None:
+        raise Skip('no arrival_estimate topic (bev run / bev replay --route ROUTE.csv record it)')
+    ok = (ae['status'] == 0) | (ae['status'] == 3)  # OK, ARRIVED: estimates with numbers
+    if not ok.any():
+        arr = s.get('arrival') or {}
+        raise Skip(f'no arrival estimate with numbers (last status {arr.get("last_status")})')
+    ta = TimeAxis(data)
+    fig, axes = _figure(2, [3, 2])
+    x = ta(ae['t'][ok])
+    y = 100.0 * ae['soc_at_arrival'][ok]
+    lo, hi = 100.0 * ae['soc_at_arrival_lower'][ok], 100.0 * ae['soc_at_arrival_upper'][ok]
+    conf = float(ae['confidence'][ok][-1])
+    ax = axes[0]
+    ax.fill_between(x, lo, hi, color=C_EKF, alpha=0.2, lw=0, label=f'bounds ({conf:.0%})')
+    ax.plot(x, y, color=C_EKF, lw=1.5, label='predicted SOC on arrival')
+    ax.plot(ta(ae['t']), 100.0 * ae['soc_now'], color='0.5', lw=0.9, ls=':', label='SOC now')
+    ax.plot(x, 100.0 * ae['min_soc'][ok], color='0.3', lw=1.0, ls='--', label='minimum SOC')
+    arr = s.get('arrival') or {}
+    ref = arr.get('reference')
+    if ref:
+        lab = 'truth pack' if ref['kind'] == 'truth' else 'BMS'
+        ax.axhline(100.0 * ref['soc_end'], color=C_TRUTH, lw=1.2, label=f'{lab} SOC at the end')
+        ax.plot([x[-1]], [100.0 * ref['soc_end']], 'o', color=C_TRUTH, ms=6)
+        ax.set_title(
+            f'last estimate {y[-1]:.2f} % [{lo[-1]:.2f}, {hi[-1]:.2f}] vs {lab} '
+            f'{100.0 * ref["soc_end"]:.2f} % at the end; inside the bounds '
+            f'{ref["within_bounds_fraction"]:.0%} of the drive'
+        )
+    else:
+        ax.set_title(f'last estimate {y[-1]:.2f} % [{lo[-1]:.2f}, {hi[-1]:.2f}] (no reference)')
+    ax.set_ylabel('SOC [%]')
+    ax.legend(loc='upper right', ncol=2, framealpha=0.9)
+    ax = axes[1]
+    ax.plot(x, ae['probability_arrival'][ok], color=C_MODEL, lw=1.4)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_ylabel('P(arrive above min)')
+    last = arr.get('last') or {}
+    ax.set_title(
+        f'distance to go {(last.get("distance_to_go_m") or 0) / 1000:.2f} km, margin '
+        f'{(last.get("margin_m") or 0) / 1000:+.1f} km at the last estimate'
+    )
+    axes[-1].set_xlabel(ta.label)
+    axes[-1].set_xlim(left=0)
+    _title(fig, 'Arrival along the route plan', data)
+    return fig
+
+
 FIGURES = (
     ('speed_grade.png', fig_speed_grade),
     ('power_wheel_vs_battery.png', fig_power),
@@ -516,6 +568,7 @@ FIGURES = (
     ('current_voltage.png', fig_current_voltage),
     ('energy_breakdown.png', fig_energy_breakdown),
     ('calibration.png', fig_calibration),
+    ('arrival.png', fig_arrival),
 )
 FIGURE_WORK = (
     8000  # progress units per figure (drawing one takes about as long as reading ~8000 messages)

@@ -184,6 +184,66 @@ def calibration_summary(mc: Dict[str, np.ndarray], t0: float) -> Dict[str, Any]:
     }
 
 
+#: ArrivalEstimate.status values (bev_msgs/msg/ArrivalEstimate.msg; the report imports no ROS)
+ARRIVAL_STATUS = {
+    0: 'ok',
+    1: 'no_plan',
+    2: 'waiting',
+    3: 'arrived',
+    4: 'plan_rejected',
+    5: 'plan_behind',
+    6: 'unreachable',
+}
+#: the fields of the last arrival estimate the summary states
+ARRIVAL_LAST = (
+    'progress_m',
+    'plan_length_m',
+    'distance_to_go_m',
+    'energy_to_go_wh',
+    'energy_to_go_lower_wh',
+    'energy_to_go_upper_wh',
+    'soc_now',
+    'soc_at_arrival',
+    'soc_at_arrival_lower',
+    'soc_at_arrival_upper',
+    'min_soc',
+    'probability_arrival',
+    'margin_m',
+)
+
+
+def arrival_summary(ae: Dict[str, np.ndarray], data: BagData) -> Dict[str, Any]:
+    """The arrival estimates (arrival_estimate): how many, by status, the last one, and against
+    the SOC reference at the end of the drive (truth pack or BMS: a check of the estimate when
+    the plan ends where the drive ends)."""
+    st = ae['status'].astype(int)
+    last = {k: _f(ae[k][-1]) for k in ARRIVAL_LAST}
+    out: Dict[str, Any] = {
+        'estimates': int(len(ae['t'])),
+        'by_status': {ARRIVAL_STATUS.get(k, str(k)): int(np.sum(st == k)) for k in np.unique(st)},
+        'calibrated_fraction': float(np.mean(ae['calibrated'] > 0)),
+        'last_t_s': float(ae['t'][-1] - data.t0),
+        'last_status': ARRIVAL_STATUS.get(int(st[-1]), str(int(st[-1]))),
+        'last': last,
+    }
+    kind, ref = data.reference
+    ok = (st == 0) | (st == 3)
+    if ref is not None and ok.any():
+        fin = np.isfinite(ref['soc'])
+        if fin.any():
+            end = float(ref['soc'][fin][-1])
+            pred = ae['soc_at_arrival'][ok]
+            lo, hi = ae['soc_at_arrival_lower'][ok], ae['soc_at_arrival_upper'][ok]
+            out['reference'] = {
+                'kind': kind,
+                'soc_end': end,
+                'last_error': _f(pred[-1] - end),
+                'rmse': _f(np.sqrt(np.mean((pred - end) ** 2))),
+                'within_bounds_fraction': float(np.mean((lo <= end) & (end <= hi))),
+            }
+    return out
+
+
 def summarize(data: BagData) -> Dict[str, Any]:
     s: Dict[str, Any] = {
         'bag': str(data.path),
@@ -366,6 +426,11 @@ def summarize(data: BagData) -> Dict[str, Any]:
     if mc is not None:
         s['calibration'] = calibration_summary(mc, data.t0)
 
+    # -- the arrival estimate along a route plan (arrival_estimate, with --route) -------------
+    ae = data.get('arrival_estimate')
+    if ae is not None:
+        s['arrival'] = arrival_summary(ae, data)
+
     # -- limits, measurements ---------------------------------------------------------------
     if ps is not None:
         s['limits'] = limit_events(ps['limits'], ps['dt_s'])
@@ -536,6 +601,44 @@ def to_markdown(s: Dict[str, Any]) -> str:
                 f'{_fmt(v["std"], "{:.3f}", u) if v["std"] is not None else "-"} |'
             )
         L.append('')
+    arr = s.get('arrival')
+    if arr:
+        a = arr['last']
+        L += [
+            '## Arrival along the route plan (arrival_estimate)',
+            '',
+            f'{arr["estimates"]} estimates (by status: '
+            + ', '.join(f'{k} {v}' for k, v in arr['by_status'].items())
+            + f'), {arr["calibrated_fraction"]:.0%} with the model calibration. The last one '
+            f'({arr["last_status"]}, at {_fmt(arr["last_t_s"], "{:.0f}", " s")}):',
+            '',
+            '| quantity | value |',
+            '| --- | ---: |',
+            f'| progress / plan length | {_fmt(a["progress_m"], "{:.0f}")} / '
+            f'{_fmt(a["plan_length_m"], "{:.0f}", " m")} |',
+            f'| distance to go | {_fmt(a["distance_to_go_m"], "{:.0f}", " m")} |',
+            f'| energy to go [lower, upper] | {_fmt(a["energy_to_go_wh"], "{:.1f}")} '
+            f'[{_fmt(a["energy_to_go_lower_wh"], "{:.1f}")}, '
+            f'{_fmt(a["energy_to_go_upper_wh"], "{:.1f}")}] Wh |',
+            f'| SOC now | {_fmt(a["soc_now"], "{:.4f}")} |',
+            f'| SOC on arrival [lower, upper] | {_fmt(a["soc_at_arrival"], "{:.4f}")} '
+            f'[{_fmt(a["soc_at_arrival_lower"], "{:.4f}")}, '
+            f'{_fmt(a["soc_at_arrival_upper"], "{:.4f}")}] |',
+            f'| P(SOC on arrival >= {_fmt(a["min_soc"], "{:.3f}")}) | '
+            f'{_fmt(a["probability_arrival"], "{:.3f}")} |',
+            f'| margin | {_fmt(a["margin_m"], "{:.0f}", " m")} |',
+            '',
+        ]
+        ref = arr.get('reference')
+        if ref:
+            L += [
+                f'Against the {ref["kind"]} SOC at the end of the drive '
+                f'({_fmt(ref["soc_end"], "{:.4f}")}; a check when the plan ends where the drive '
+                f'ends): last estimate off by {_fmt(ref["last_error"], "{:+.4f}")}, RMSE over '
+                f'the drive {_fmt(ref["rmse"], "{:.4f}")}, inside the bounds '
+                f'{ref["within_bounds_fraction"]:.0%} of the estimates.',
+                '',
+            ]
     lim = s.get('limits')
     if lim:
         L += [

@@ -18,6 +18,12 @@ Prediction (battery terminal energy from the checkpoint to the end, + = discharg
         + rolling_cold(d) * Phi_cold + (decaying aux start-up is in aux ahead)
         - g_bar M g h                                   (the height error at the checkpoint)
 
+``route='plan'`` (``bev forecast --route plan``): the rest is predicted from the plan of what is
+left (``core.route.plan_from_trace``: per segment length, elevations, mean speed and stops, not
+the trace) driven as ``core.route``'s synthetic speed profile by ``core.arrival.ArrivalEstimator``
+(the same terms as below, plus the plan-to-profile price in the bounds); the JSON contract is the
+same.
+
 ``--no-calibration`` (``calibrate=False``) is the same chain with the preset's parameters and no
 unlogged draw (the prior, i.e. open loop).  The end SOC starts at the EKF's SOC (basis: the
 vehicle's ``capacity_ah``; for the TUM car 61.8 Ah, the basis of the log's ``SoC [%]``) and
@@ -42,7 +48,7 @@ fitted on the fit trips (``validate_forecast.py --part hvac``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import Dict, List, Optional, Sequence
 
@@ -241,6 +247,9 @@ class ForecastConfig:
     confidence: float = 0.9  # two-sided probability of the bounds
     hvac_std_w: float = 270.0  # 1 sigma of the HVAC belief's mean error ahead [W] (fit trips)
     model_rel_std: float = 0.067  # 1 sigma residual model error, relative to E (fit trips)
+    drift_ahead: bool = True  # the calibration's road-load and aux random walks over the
+    #                           distance and time ahead count in the bounds (False: a world
+    #                           whose road load and aux stay constant, e.g. a simulation)
     ekf_init_current_a: float = 5.0  # |I| below this: the first such voltage gives the EKF's
     #                                  start SOC by OCV inversion (else the first sample's)
 
@@ -296,11 +305,12 @@ class TripForecast:
     calibrated: bool
     vehicle: str
     checkpoints: List[Checkpoint]
+    route: str = 'actual'
 
     def as_dict(self) -> Dict[str, object]:
         return {
             'trip': self.trip,
-            'route': 'actual',
+            'route': self.route,
             'calibrated': self.calibrated,
             'vehicle': self.vehicle,
             'checkpoints': [c.as_dict() for c in self.checkpoints],
@@ -374,10 +384,19 @@ def forecast_trip(
     calibrate: bool = True,
     config: ForecastConfig = ForecastConfig(),
     ekf_vehicle: Optional[VehicleParams] = None,
+    route: str = 'actual',
+    segment_m: float = 500.0,
+    profile=None,
 ) -> TripForecast:
     """The forecast at each checkpoint (see the module doc).  ``vehicle``: the energy model's
     preset (its ``capacity_ah`` is the SOC basis); ``ekf_vehicle``: the EKF's battery tables
-    (default ``vehicle``)."""
+    (default ``vehicle``).  ``route='plan'``: the rest of the drive is predicted from the plan of
+    what is left (``core.route.plan_from_trace`` with ``segment_m``: its segments' lengths,
+    elevations, mean speeds and stops, not the trace) through ``core.arrival.ArrivalEstimator``
+    with the checkpoint's calibration, SOC and HVAC belief (``profile``: a
+    ``core.route.ProfileConfig``, default its defaults)."""
+    if route not in ('actual', 'plan'):
+        raise ValueError(f"route must be 'actual' or 'plan', got {route!r}")
     ekf_vehicle = vehicle if ekf_vehicle is None else ekf_vehicle
     ks = checkpoint_indices(trip.distance_m, fractions)
     t, v, th = trip.time_s, trip.speed_mps, trip.grade_rad
@@ -410,8 +429,12 @@ def forecast_trip(
     zq = _normal_quantile(0.5 * (1.0 + config.confidence))
     hv_now = config.hvac.now_series(t, trip.hvac_power_w)
     cps = []
+    planner = _Planner(vehicle, config, segment_m, profile) if route == 'plan' else None
     for f, k in zip(fractions, ks):
         cal = cal_run.snapshots[k] if calibrate else _prior_calibration(vehicle, config, ref, k)
+        if planner is not None:
+            cps.append(planner.predict(trip, k, float(f), cal, ekf, tb, calibrate, hv_now[k]))
+            continue
         cps.append(
             _predict(
                 vehicle,
@@ -428,7 +451,58 @@ def forecast_trip(
                 float(hv_now[k]),
             )
         )
-    return TripForecast(trip.name, calibrate, vehicle.name, cps)
+    return TripForecast(trip.name, calibrate, vehicle.name, cps, route)
+
+
+class _Planner:
+    """``route='plan'``: the plan of what is left, through the arrival estimator."""
+
+    def __init__(self, vehicle, config, segment_m, profile):
+        from .arrival import ArrivalConfig, ArrivalEstimator
+        from .route import ProfileConfig
+
+        prof = ProfileConfig() if profile is None else profile
+        self.segment_m = float(segment_m)
+        self.est = ArrivalEstimator(vehicle, ArrivalConfig(forecast=config, profile=prof))
+        self.cfg = config
+
+    def predict(self, trip, k, frac, cal, ekf, tb, calibrated, hv_now) -> Checkpoint:
+        from .route import plan_from_trace
+
+        t, v = trip.time_s, trip.speed_mps
+        plan = plan_from_trace(
+            t[k:], v[k:], trip.grade_rad[k:], self.segment_m, plan_id=f'{trip.name}@{k}'
+        )
+        soc_k = float(ekf['soc'][k])
+        soc_var = float(ekf['soc_variance'][k])
+        self.est.set_plan(plan, soc_k, cal, float(v[k]), float(tb[k]), calibrated)
+        amb = self.cfg.hvac.ambient_now(t, trip.ambient_temperature_c, k)
+        r = self.est.estimate(0.0, soc_k, soc_var, cal, hv_now, amb, calibrated)
+        d = trip.distance_m
+        return Checkpoint(
+            fraction=frac,
+            index=int(k),
+            time_s=float(t[k] - t[0]),
+            distance_m=float(d[k]),
+            remaining_distance_m=float(d[-1] - d[k]),
+            remaining_time_s=r.time_to_go_s,
+            predicted_energy_wh=r.energy_to_go_wh,
+            predicted_energy_lower_wh=r.energy_to_go_lower_wh,
+            predicted_energy_upper_wh=r.energy_to_go_upper_wh,
+            predicted_end_soc=r.soc_at_arrival,
+            predicted_end_soc_lower=r.soc_at_arrival_lower,
+            predicted_end_soc_upper=r.soc_at_arrival_upper,
+            soc_at_checkpoint=soc_k,
+            soc_std_at_checkpoint=math.sqrt(max(soc_var, 0.0)),
+            energy_std_wh=r.energy_std_wh,
+            aux_ahead_mean_w=r.aux_ahead_mean_w,
+            calibration=cal.as_dict(),
+            parts_wh={
+                'segments': float(len(plan)),
+                'profile_time_s': r.time_to_go_s,
+                **{f'std_{n}': x for n, x in r.std_parts_wh.items()},
+            },
+        )
 
 
 def _prior_calibration(vehicle, config, ref, k) -> Calibration:
@@ -513,8 +587,10 @@ def predict_energy(
             1.0 + w * (cal.aero - 1.0),
             1.0 + w * (cal.mass - 1.0),
         )
+    # the SOC window opened: a drive needing more than the charge above soc_min is the energy
+    # it needs (and the SOC it would take below empty), not where the window clamps the chain
     res = simulate(
-        veh_c,
+        replace(veh_c, soc_min=-10.0, soc_max=10.0),
         t,
         v,
         grade_rad=th,
@@ -569,9 +645,10 @@ def predict_energy(
     c = cfg.calibration
     s_rem = float(d_ahead[-1]) if d_ahead.size else 0.0
     t_rem = float(s_ahead[-1])
-    q_road = c.road_q_per_km * s_rem / 1000.0
-    var += q_road / 3.0 * (J[ix['rolling']] ** 2 + J[ix['aero']] ** 2)  # mean of a random walk
-    var += c.aux_q_w2_per_s * t_rem**3 / 3.0
+    if cfg.drift_ahead:
+        q_road = c.road_q_per_km * s_rem / 1000.0
+        var += q_road / 3.0 * (J[ix['rolling']] ** 2 + J[ix['aero']] ** 2)  # a random walk's mean
+        var += c.aux_q_w2_per_s * t_rem**3 / 3.0
     if 'height_m' in ix:
         var += (gbar * Mg * c.height_std_m) ** 2
     var += (cfg.hvac_std_w * t_rem) ** 2
@@ -579,7 +656,8 @@ def predict_energy(
     wh = 1.0 / 3600.0
     sd_wh = math.sqrt(max(var, 0.0)) * wh
     # ---- end SOC: the chain's coulomb count, plus the linear terms at the chain's Ah/Wh
-    soc_chain = float(res.soc[-1])
+    # (from the charge drawn: the SOC the model reports stops at 0, the charge does not)
+    soc_chain = soc0 - float(np.dot(res.battery_current_a, dt)) / (3600.0 * vehicle.capacity_ah)
     e_chain_wh = e_chain * wh
     if abs(e_chain_wh) > 1.0:
         dsoc_per_wh = (soc0 - soc_chain) / e_chain_wh

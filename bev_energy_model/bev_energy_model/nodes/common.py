@@ -448,6 +448,9 @@ class ShutdownSignals:
         self._thread: Optional[threading.Thread] = None
         self._gc = None
         self._logger = None
+        # a signal's log line and its entry in ``received`` go together: describe() (the main
+        # thread's last line) never sees the one without the other
+        self._lock = threading.Lock()
 
     @property
     def requested(self) -> bool:
@@ -502,7 +505,8 @@ class ShutdownSignals:
 
     def describe(self) -> str:
         """What ended the process, for the last log line."""
-        names = [signal_name(s) for s in self.received]
+        with self._lock:
+            names = [signal_name(s) for s in self.received]
         if self.reason is None:
             return 'the context was shut down'
         if not names or (self._by_signal and len(names) == 1):
@@ -548,6 +552,10 @@ class ShutdownSignals:
                 self._note(signum)
 
     def _note(self, signum: int) -> None:
+        with self._lock:
+            self._note_locked(signum)
+
+    def _note_locked(self, signum: int) -> None:
         # log first, then let the main thread see it: the log stays in the order it happened
         name = signal_name(signum)
         first = self.reason is None
@@ -581,12 +589,19 @@ class ShutdownSignals:
                 pass
 
 
-def flush_publishers(node, budget_s: float = 3.0) -> bool:
+#: how long a node process waits at its end for its subscribers' acknowledgements [s]
+FLUSH_BUDGET_S = 10.0
+
+
+def flush_publishers(node, budget_s: float = FLUSH_BUDGET_S) -> bool:
     """Wait (at most ``budget_s`` in all) until every reliable subscriber has acknowledged what
     this node published, so that a recorder still running gets the last messages before this
     process's writers go away.  True when everything was acknowledged.  (The data itself is
     delivered at once; the acknowledgements follow the writer's heartbeats: measured here 0 to
-    1.7 s after the last message.)"""
+    1.7 s after the last message on a quiet machine.  A sample the transport dropped is only
+    delivered by a retransmission, which needs the writer alive: with 3 s, a launch test on a
+    machine at load 6 on 2 cores lost 21 of 2,400 soc_estimate from the bag.  A queue that is
+    acknowledged returns at once, so the budget costs nothing when all is well.)"""
     from rclpy.duration import Duration
 
     if not node.context.ok():
@@ -615,6 +630,8 @@ def _log_anyway(node, level: str, text: str, alive: Optional[bool]) -> None:
         # one call site per level: rclpy refuses a call site whose severity changes
         if level == 'error':
             logger.error(text)
+        elif level == 'warn':
+            logger.warning(text)
         else:
             logger.info(text)
     except Exception:  # noqa: BLE001 - logging may be gone at interpreter exit
@@ -627,6 +644,11 @@ def log_info(node, text: str, alive: Optional[bool] = None) -> None:
     context is invalid').  ``alive``: whether the context is valid, when the caller knows (an
     on_shutdown callback must not ask: the context's lock is held then)."""
     _log_anyway(node, 'info', text, alive)
+
+
+def log_warn(node, text: str, alive: Optional[bool] = None) -> None:
+    """As :func:`log_info`, level WARN."""
+    _log_anyway(node, 'warn', text, alive)
 
 
 def log_error(node, text: str, alive: Optional[bool] = None) -> None:
@@ -711,7 +733,13 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
             pass
     finally:
         if node is not None:
-            flush_publishers(node)
+            if not flush_publishers(node):
+                log_warn(
+                    node,
+                    f'not every subscriber acknowledged the last messages within '
+                    f'{FLUSH_BUDGET_S:g} s: a recorder may miss the last of them',
+                    None,
+                )
             close = getattr(node, 'close', None)
             if close:
                 close()

@@ -109,8 +109,6 @@ Parameters: the table is in ``nodes/ekf_params.py`` (long enough for a module of
 
 from __future__ import annotations
 
-import bisect
-from collections import deque
 import math
 import os
 from pathlib import Path
@@ -123,20 +121,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
-from bev_energy_model.core import input_order
-from bev_energy_model.core.ekf import (
-    EVENT_COLD_START,
-    EVENT_DIVERGENCE,
-    EVENT_NAMES,
-    EVENT_NONE,
-    EVENT_REST_COLD_START,
-    EVENT_REST_READING,
-    SocEkf,
-    battery_calibration_of,
-    load_state,
-    save_state,
-)
-from bev_energy_model.core.range_estimator import RangeConfig, RangeEstimator
+from bev_energy_model.core.chain import EkfStage
+from bev_energy_model.core.ekf import battery_calibration_of, load_state, save_state
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.common import (
     Counters,
@@ -149,7 +135,7 @@ from bev_energy_model.nodes.common import (
     stamp_to_s,
 )
 from bev_energy_model.nodes.diagnostics import ERROR, WARN, NodeDiagnostics
-from bev_energy_model.nodes.ekf_params import PARAMS, filter_config, nis_thresholds
+from bev_energy_model.nodes.ekf_params import PARAMS, filter_config, nis_thresholds, range_config
 from bev_msgs.msg import (
     DriveSample,
     ModelCalibration,
@@ -158,10 +144,6 @@ from bev_msgs.msg import (
     SocEstimate,
 )
 
-#: a range estimate stops waiting for a calibration when the measurements are this much past
-#: the point it waits for (calibration_delay_s) [s]: the calibration stream stalled
-CALIBRATION_STALL_S = 30.0
-
 _STATUS_NAMES = {
     SocEstimate.STATUS_OK: 'ok',
     SocEstimate.STATUS_CONVERGING: 'converging',
@@ -169,46 +151,44 @@ _STATUS_NAMES = {
     SocEstimate.STATUS_REINITIALISED: 'reinitialised',
 }
 
-#: /diagnostics keys of the re-initialisation kinds (core EVENT_*)
-EVENT_KEYS = {
-    EVENT_COLD_START: 'cold_start',
-    EVENT_REST_READING: 'rest_reading',
-    EVENT_REST_COLD_START: 'rest_cold_start',
-    EVENT_DIVERGENCE: 'divergence',
-}
-
 
 class EkfNode(Node):
     """The soc_ekf node: SOC EKF and remaining-range estimate from the measured pack.
 
     Progress (read by the in-process pipeline): ``received`` measurements (each one handled:
-    estimated from or rejected), ``published`` soc_estimate messages."""
+    estimated from or rejected), ``published`` soc_estimate messages.  The estimation itself is
+    core.chain.EkfStage (``self.stage``); this node converts the messages."""
 
     def __init__(self, name: str = 'soc_ekf', **kwargs):
         super().__init__(name, **kwargs)
         self.counters = Counters()
         self.params = ParamSet(self, PARAMS, on_change=self._param_changed)
         p = self.params
-        self.order = input_order.FallbackOrder(p['measurement_timeout_s'])
         try:
             self.vehicle = load_vehicle(p['vehicle'])
             self.config, given = filter_config(self.vehicle, p.values)
-            self.range_config = RangeConfig(
-                min_soc=None if p['min_soc'] < 0 else p['min_soc'],
-                window_m=p['range_window_m'],
-                forgetting_m=p['range_forgetting_m'],
-                change_sigma=p['range_change_sigma'],
-                reference_cycle=p['reference_cycle'],
-                confidence=p['range_confidence'],
-                model_rel_std=p['range_model_rel_std'],
-            )
+            self.range_config = range_config(p.values)
         except (PresetError, ValueError, TypeError) as exc:
             raise StartupError(str(exc)) from None
         path = p['state_file']
         if path and Path(path).is_dir():
             raise StartupError(f'state_file {path}: is a directory (a file path is expected)')
-        self.ekf = SocEkf(self.vehicle, self.config, soc0=self._soc0())
-        self.range = RangeEstimator(self.vehicle, self.range_config)
+        self.stage = EkfStage(
+            self.vehicle,
+            self.config,
+            self.range_config,
+            p.values,
+            soc0=self._soc0(),
+            reject=self._reject,
+            count=self.counters.bump,
+            note=self._log,
+            before_step=self._before_step,
+            on_estimate=self._publish_estimate,
+            on_range=self._publish_range,
+            after_step=self._after_step,
+            on_restart=self._on_restart,
+            calibration_expected=lambda: self.count_publishers('model_calibration') > 0,
+        )
         cal = battery_calibration_of(self.vehicle)
         self.calibration = self.vehicle.name if cal else 'none'
         shown = {k: v for k, v in given.items() if not isinstance(v, bool)}
@@ -248,14 +228,9 @@ class EkfNode(Node):
         self.create_service(Trigger, '~/reset', guarded(self, self.counters, self._on_reset))
         self.received = 0
         self.published = 0
-        self.ranges_published = 0
-        self.calibrations_received = 0
-        self.time_resets = 0
         self._reinit_seen = 0
-        self.events = {k: 0 for k in EVENT_KEYS.values()}
-        self.last_event: Optional[tuple] = None  # (stamp, kind)
         self._events_to_report: List[str] = []  # state-file warnings for the next /diagnostics
-        self._clear()
+        self._last_voltage_v = 0.0
         # the model current stands in when the measurements have stopped: noticed on a steady
         # clock, since then nothing else may arrive (input_order.FallbackOrder.poll)
         self._order_timer = self.create_timer(
@@ -282,6 +257,21 @@ class EkfNode(Node):
         )
         if self.state_path is not None:
             self._load_state_file()
+
+    # -- the stage's state (read by diagnostics, the pipeline and the tests) --------------------
+    ekf = property(lambda self: self.stage.ekf)
+    range = property(lambda self: self.stage.range)
+    order = property(lambda self: self.stage.order)
+    steps = property(lambda self: self.stage.steps)
+    last = property(lambda self: self.stage.last)
+    _t = property(lambda self: self.stage.t)
+    energy_wh = property(lambda self: self.stage.energy_wh)
+    distance_m = property(lambda self: self.stage.distance_m)
+    time_resets = property(lambda self: self.stage.time_resets)
+    events = property(lambda self: self.stage.events)
+    last_event = property(lambda self: self.stage.last_event)
+    ranges_published = property(lambda self: self.stage.ranges_published)
+    calibrations_received = property(lambda self: self.stage.calibrations_received)
 
     def _diag_extra(self, end_of_period: bool):
         p = self.params
@@ -457,31 +447,11 @@ class EkfNode(Node):
         if name == 'measurement_timeout_s':
             self.order.timeout_s = value
 
-    def _clear(self):
-        self._t: Optional[float] = None  # stamp of the last filter step
-        self.order.reset()
-        self._last_power_w = 0.0  # measured power of the last step (energy integral)
-        self.energy_wh = 0.0  # measured battery energy, + = net discharge
-        self.distance_m = 0.0
-        self._drive_t: Optional[float] = None
-        self._drive_v = 0.0
-        self._hist_t: deque = deque(maxlen=4096)  # (stamp, distance) of recent drive samples
-        self._hist_d: deque = deque(maxlen=4096)
-        self._pending: deque = deque()  # range updates waiting for the distance at their stamp
-        self._cals: deque = deque()  # (stamp, (Wh/km, std, cycle) or None) of model_calibration
-        self._cal_last_t = -math.inf  # stamp of the latest calibration received
-        self.steps = 0
-        self.last = None
-        self._last_voltage_v = 0.0
-        self._last_temp_c = math.nan
-
     def _on_reset(self, request, response):
-        self.ekf.reset(self._soc0())
+        self.stage.reset(self._soc0())
         if self._resume_state is not None:
             self._resume_state = None
             self.state_status = 'discarded by ~/reset (not resumed)'
-        self.range.reset()
-        self._clear()
         response.success = True
         s0 = self._soc0()
         response.message = f'EKF reset (SOC0 {"preset" if s0 is None else f"{s0:.4f}"})'
@@ -489,269 +459,74 @@ class EkfNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    # -- inputs --------------------------------------------------------------------------------
+    # -- inputs (messages -> the stage) --------------------------------------------------------
     def _on_drive(self, msg: DriveSample):
-        t = stamp_to_s(msg.header.stamp)
-        v = msg.speed_mps
-        if not (math.isfinite(t) and math.isfinite(v) and 0 <= v <= self.params['max_speed_mps']):
-            return self._reject('drive_sample_invalid', f'drive sample ignored: speed {v!r} m/s')
-        if self._drive_t is not None:
-            dt = t - self._drive_t
-            if dt <= 0:
-                if dt < -1.0:  # the source restarted its time: restart the integral
-                    self._drive_t = t
-                    self._drive_v = v
-                    self._hist_t.clear()
-                    self._hist_d.clear()
-                    self._hist_t.append(t)
-                    self._hist_d.append(self.distance_m)
-                    return
-                return self._reject(
-                    'drive_sample_stamp_not_increasing',
-                    f'drive sample ignored: stamp {t:.9f} after {self._drive_t:.9f}',
-                )
-            self.distance_m += 0.5 * (v + self._drive_v) * dt
-        self._drive_t, self._drive_v = t, v
-        self._hist_t.append(t)
-        self._hist_d.append(self.distance_m)
-        self._flush_ranges()
-
-    def _distance_at(self, t: float) -> Optional[float]:
-        """Distance at stamp t, interpolated between the drive samples around it; None while
-        the drive sample at or after t has not arrived (the topics are not synchronised, so the
-        range waits for it: the result does not depend on which callback ran first)."""
-        if self._drive_t is None:
-            return 0.0
-        if t > self._drive_t:
-            if t - self._drive_t > self.params['measurement_timeout_s']:
-                return self.distance_m  # no drive samples any more: hold the distance
-            return None
-        ts = self._hist_t
-        i = bisect.bisect_left(ts, t)
-        if i == 0:
-            return self._hist_d[0]
-        t0, t1 = ts[i - 1], ts[i]
-        d0, d1 = self._hist_d[i - 1], self._hist_d[i]
-        return d0 + (d1 - d0) * (t - t0) / (t1 - t0) if t1 > t0 else d1
+        self.stage.drive(stamp_to_s(msg.header.stamp), msg.speed_mps)
 
     def _on_calibration(self, msg: ModelCalibration):
         """The calibrated model's consumption on its reference drive, in stamp order."""
-        t = stamp_to_s(msg.header.stamp)
-        if not math.isfinite(t):
-            return self._reject('calibration_invalid', 'model_calibration with a non-finite stamp')
-        if self._cals and t <= self._cals[-1][0]:
-            if t >= self._cals[-1][0] - 1.0:
-                return self._reject(
-                    'calibration_stamp_not_increasing',
-                    f'model_calibration stamp {t:.9f} after {self._cals[-1][0]:.9f}',
-                )
-            self._flush_ranges(final=True)  # the source restarted its time
-            self._cals.clear()
-        c, sd = msg.consumption_wh_per_km, msg.consumption_std_wh_per_km
-        val = (c, sd, msg.reference_cycle)
-        if not (math.isfinite(c) and c > 0.0 and math.isfinite(sd) and sd >= 0.0):
-            val = None  # no consumption in it: the preset's stays (counted)
-            self.counters.bump('calibration_without_consumption')
-        self._cals.append((t, val))
-        self._cal_last_t = t
-        self.calibrations_received += 1
-        self._flush_ranges()
-
-    def _calibration_at(self, lim: float):
-        """The consumption of the latest calibration stamped at or before ``lim`` (None: none
-        yet, or it had none); older ones are dropped (the pending updates are in stamp order)."""
-        q = self._cals
-        while len(q) >= 2 and q[1][0] <= lim:
-            q.popleft()
-        return q[0][1] if q and q[0][0] <= lim else None
+        self.stage.calibration(
+            stamp_to_s(msg.header.stamp),
+            msg.consumption_wh_per_km,
+            msg.consumption_std_wh_per_km,
+            msg.reference_cycle,
+        )
 
     @property
     def range_pending(self) -> int:
         """Range updates waiting for their distance or their calibration."""
-        return len(self._pending)
+        return self.stage.range_pending
 
     def flush_ranges_final(self) -> None:
         """Publish the waiting range updates with what has arrived (the in-process pipeline at
         its end, when every calibration the model published has been received)."""
-        self._flush_ranges(final=True)
-
-    def _flush_ranges(self, final: bool = False):
-        """Publish the pending range updates whose inputs are known (``final``: all, with what
-        has arrived: a reset, a time restart, the end of an in-process run)."""
-        delay = self.params['calibration_delay_s']
-        while self._pending:
-            t, header, out, energy_wh, wait_cal = self._pending[0]
-            d = self._distance_at(t)
-            if d is None:
-                if not final:
-                    return
-                d = self.distance_m
-            if (
-                wait_cal
-                and not final
-                and self._cal_last_t <= t - delay
-                and (self._t is None or self._t - t <= delay + CALIBRATION_STALL_S)
-            ):
-                return
-            self._pending.popleft()
-            model = (
-                self._calibration_at(t - delay) if self.params['use_model_calibration'] else None
-            )
-            cap = out.capacity_ah if out.capacity_estimated else None
-            r = self.range.update(
-                t,
-                d,
-                energy_wh,
-                out.soc,
-                out.soc_variance,
-                capacity_ah=cap,
-                capacity_var_ah2=out.capacity_variance_ah2 if cap else 0.0,
-                r0_scale=out.r0_scale,
-                model=model,
-            )
-            self._range_pub.publish(RangeEstimate(header=header, **r.msg_fields()))
-            self.ranges_published += 1
+        self.stage.flush_ranges_final()
 
     def _on_measurement(self, msg: BatteryState):
         self.received += 1
-        t = stamp_to_s(msg.header.stamp)
-        current = -msg.current  # BatteryState: negative while discharging
-        voltage = msg.voltage
-        veh, p = self.vehicle, self.params
-        if not math.isfinite(current):
-            return self._reject(
-                'measurement_invalid_current', f'measured current {current!r} is not finite'
-            )
-        if not (
-            -(veh.max_charge_current_a + p['current_margin_a'])
-            <= current
-            <= veh.max_discharge_current_a + p['current_margin_a']
-        ):
-            return self._reject(
-                'measurement_current_out_of_range',
-                f'measured current {current:.6g} A is outside the pack limits',
-            )
-        if not math.isfinite(voltage):
-            self._reject(
-                'measurement_invalid_voltage',
-                f'measured voltage {voltage!r} is not finite; predicting with the current only',
-            )
-            voltage = None  # predict with the current only
-        elif not (
-            veh.min_voltage_v - p['voltage_margin_v']
-            <= voltage
-            <= veh.max_voltage_v + p['voltage_margin_v']
-        ):
-            self._reject(
-                'measurement_voltage_out_of_range',
-                f'measured voltage {voltage:.6g} V is outside [{veh.min_voltage_v:g}, '
-                f'{veh.max_voltage_v:g}] V +- {p["voltage_margin_v"]:g} V; predicting with '
-                'the current only',
-            )
-            voltage = None
-        temp = msg.temperature if math.isfinite(msg.temperature) else None
-        if temp is not None:
-            self._last_temp_c = temp
-        last_meas = self.order.t_meas_seen
-        verdict, steps = self.order.measurement(
-            t, (current, voltage, msg.header, temp), time.monotonic()
+        # BatteryState: current negative while discharging
+        self.stage.measurement(
+            stamp_to_s(msg.header.stamp),
+            -msg.current,
+            msg.voltage,
+            msg.temperature,
+            msg.header,
+            time.monotonic(),
         )
-        if verdict == input_order.DUPLICATE:
-            return self._reject('stamp_not_increasing', f'duplicate measurement stamp {t:.9f}')
-        if verdict == input_order.NOT_INCREASING:
-            return self._reject(
-                'stamp_not_increasing',
-                f'measurement stamp {t:.9f} before the previous one {last_meas:.9f}',
-            )
-        if verdict == input_order.LATE:
-            return self._reject(
-                'measurement_late',
-                f'measurement stamp {t:.9f} arrived after the filter predicted to '
-                f'{self._t:.9f} on the model current',
-            )
-        if verdict == input_order.RESTART:
-            self.get_logger().warn(
-                f'measurement time jumped back by {last_meas - t:.3f} s: restarting the time base'
-            )
-        self._run(steps)
 
     def _on_model(self, msg: PowertrainState):
         t = stamp_to_s(msg.header.stamp)
-        self._run(self.order.fallback(t, (msg.battery_current_a, msg.header), time.monotonic()))
+        self.stage.model_current(t, msg.battery_current_a, msg.header, time.monotonic())
 
     def _poll_order(self):
-        self._run(self.order.poll(time.monotonic()))
+        self.stage.poll(time.monotonic())
 
-    def _run(self, steps) -> None:
-        for st in steps:
-            if st.restart:
-                if st.kind == input_order.FALLBACK:
-                    self.get_logger().warn(
-                        'model time jumped back while no measurement arrives: restarting the '
-                        'time base'
-                    )
-                self._flush_ranges(final=True)
-                self.time_resets += 1
-                self._saved_t = None  # the periodic saves restart with the time base
-                self.diag.poke()
-            dt = 0.0 if (self._t is None or st.restart) else st.t - self._t
-            if st.kind == input_order.MEASUREMENT:
-                current, voltage, header, temp = st.item
-                self._step(st.t, dt, current, voltage, True, header, temp)
-            else:
-                current, header = st.item
-                self._step(st.t, dt, current, None, False, header)
+    # -- the stage's hooks ----------------------------------------------------------------------
+    def _log(self, level: str, text: str) -> None:
+        log = self.get_logger()
+        (log.warn if level == 'warn' else log.info)(text)
 
-    # -- the filter step -----------------------------------------------------------------------
-    def _step(
-        self,
-        t: float,
-        dt: float,
-        current_a: float,
-        voltage_v,
-        measured: bool,
-        header,
-        temperature_c: Optional[float] = None,
-    ):
-        if self._resume_state is not None and not self._resume(t, temperature_c):
-            return False
-        out = self.ekf.step(
-            dt, current_a, voltage_v, current_measured=measured, temperature_c=temperature_c
-        )
-        self._t = t
-        power = current_a * voltage_v if (measured and voltage_v is not None) else None
-        if power is not None:
-            self.energy_wh += (
-                0.5 * (power + self._last_power_w) * dt / 3600.0 if self.steps else 0.0
-            )
-            self._last_power_w = power
-        self.steps += 1
-        self.last = out
-        if out.event != EVENT_NONE:
-            kind = EVENT_KEYS.get(out.event, str(out.event))
-            self.events[kind] = self.events.get(kind, 0) + 1
-            self.last_event = (t, kind)
-            if out.event != EVENT_DIVERGENCE:  # divergence: WARN through reinit_count
-                self.get_logger().info(
-                    f'{EVENT_NAMES.get(out.event, kind)} at stamp {t:.3f}: SOC {out.soc:.4f} '
-                    f'+- {3.0 * math.sqrt(max(out.soc_variance, 0.0)):.4f} (3 sigma)'
-                )
+    def _on_restart(self, kind: str) -> None:
+        self._saved_t = None  # the periodic saves restart with the time base
+        self.diag.poke()
+
+    def _before_step(self, t: float, temperature_c: Optional[float]) -> bool:
+        return self._resume_state is None or self._resume(t, temperature_c)
+
+    def _publish_estimate(self, t, header, out, current_a, voltage_v) -> None:
         est = SocEstimate(header=header, **out.msg_fields())
         self._soc_pub.publish(est)
         self.published += 1
         self._bs_pub.publish(self._battery_state(header, out, current_a, voltage_v))
-        if self.steps % self.params['range_every_n'] == 0 or self.steps == 1:
-            wait_cal = (
-                self.params['use_model_calibration']
-                and self.count_publishers('model_calibration') > 0
-            )
-            self._pending.append((t, header, out, self.energy_wh, wait_cal))
-            self._flush_ranges()
+
+    def _publish_range(self, header, r) -> None:
+        self._range_pub.publish(RangeEstimate(header=header, **r.msg_fields()))
+
+    def _after_step(self, t: float) -> None:
         per = self.params['state_save_period_s']
         if self.state_path is not None and per > 0:
             if self._saved_t is None or t - self._saved_t >= per:
                 self.save_state_file()
-        return True
 
     def _battery_state(self, header, out, current_a, voltage_v) -> BatteryState:
         if voltage_v is not None:
@@ -767,7 +542,7 @@ class EkfNode(Node):
             charge_ah=out.soc * out.capacity_ah,
             capacity_ah=out.capacity_ah,
             design_capacity_ah=float(self.vehicle.capacity_ah),
-            temperature_c=self._last_temp_c,
+            temperature_c=self.stage.last_temp_c,
         )
 
 

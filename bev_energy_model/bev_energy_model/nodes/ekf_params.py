@@ -87,6 +87,20 @@ def filter_config(vehicle, values: Dict[str, Any]) -> Tuple[EkfConfig, Dict[str,
     return config_for_vehicle(vehicle, **given), given
 
 
+def range_config(values: Dict[str, Any]) -> RangeConfig:
+    """The RangeConfig the node runs with its parameter ``values``."""
+    p = values
+    return RangeConfig(
+        min_soc=None if p['min_soc'] < 0 else p['min_soc'],
+        window_m=p['range_window_m'],
+        forgetting_m=p['range_forgetting_m'],
+        change_sigma=p['range_change_sigma'],
+        reference_cycle=p['reference_cycle'],
+        confidence=p['range_confidence'],
+        model_rel_std=p['range_model_rel_std'],
+    )
+
+
 def nis_thresholds(config: EkfConfig, values: Dict[str, Any]) -> Tuple[float, float]:
     """(WARN, ERROR) thresholds of the NIS window mean: the parameters, or at -1 the config's."""
     out = []

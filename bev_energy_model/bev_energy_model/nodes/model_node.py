@@ -61,7 +61,6 @@ by more than calibration_delay_s).  Levels by the diag_* parameters.
 
 from __future__ import annotations
 
-from dataclasses import replace
 import math
 from typing import List, Optional
 
@@ -69,9 +68,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
-from bev_energy_model.core.calibration import CalibrationConfig, OnlineCalibration
-from bev_energy_model.core.model import StreamingModel, limit_names
-from bev_energy_model.core.vehicle import PresetError, load_vehicle
+from bev_energy_model.core.chain import CALIBRATION_MODES, ModelStage
+from bev_energy_model.core.model import limit_names
+from bev_energy_model.core.vehicle import PresetError
 from bev_energy_model.nodes.common import (
     START_PARAMS,
     Counters,
@@ -91,9 +90,6 @@ from bev_energy_model.nodes.common import (
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, NodeDiagnostics
 from bev_msgs.msg import DriveSample, EnergyTotals, ModelCalibration, PowertrainState
-
-#: values of the ``calibration`` parameter (see the module doc)
-CALIBRATION_MODES = ('apply', 'estimate', 'off')
 
 PARAMS = [
     vehicle_param(
@@ -196,19 +192,18 @@ class ModelNode(Node):
     """The energy_model node: the streaming backward energy model, one step per DriveSample.
 
     Progress (read by the in-process pipeline): ``received`` drive samples, ``accepted`` ones
-    (each published one powertrain_state), ``rejected`` ones (by reason in ``counters``)."""
+    (each published one powertrain_state), ``rejected`` ones (by reason in ``counters``).  The
+    model and the calibration are core.chain.ModelStage (``self.stage``); this node converts
+    the messages."""
 
     def __init__(self, name: str = 'energy_model', **kwargs):
         super().__init__(name, **kwargs)
         self.counters = Counters()
         self.params = ParamSet(self, PARAMS, on_change=self._param_changed)
         try:
-            self.vehicle = self._load(self.params['vehicle'])
+            self.stage = ModelStage(self.params.values, reject=self._reject, note=self._note)
         except (PresetError, OSError) as exc:
             raise StartupError(str(exc)) from None
-        self.model = StreamingModel(self.vehicle, soc0=self._soc0())
-        self.mode = self.params['calibration']
-        self.cal: Optional[OnlineCalibration] = self._calibration()
         qos = data_qos(self.params['qos_depth'])
         self._state_pub = self.create_publisher(PowertrainState, 'powertrain_state', qos)
         self._bs_pub = self.create_publisher(BatteryState, 'model/battery_state', qos)
@@ -230,15 +225,8 @@ class ModelNode(Node):
             DriveSample, 'drive_sample', guarded(self, self.counters, self._on_sample), qos
         )
         self.create_service(Trigger, '~/reset', guarded(self, self.counters, self._on_reset))
-        self._last_t: Optional[float] = None
-        self._last_v: Optional[float] = None
-        self._t_start = 0.0
-        self.accepted = 0
         self.received = 0
-        self.resets = 0
-        self.last_reset = ''
         self._limits_seen = 0
-        self._last_meas_t: Optional[float] = None
         self.calibrations = 0  # model_calibration messages published
         self.measurements = 0  # pack/battery_state messages received
         self._state_floats = float_fields(PowertrainState)
@@ -254,19 +242,14 @@ class ModelNode(Node):
             f'{self.model.soc:.3f}, calibration {self.mode}'
         )
 
-    def _calibration(self) -> Optional[OnlineCalibration]:
-        if self.mode == 'off':
-            return None
-        p = self.params
-        return OnlineCalibration(
-            self.vehicle,
-            CalibrationConfig(step_mean_measurement=p['measurement_is_step_mean']),
-            delay_s=p['calibration_delay_s'],
-            max_gap_s=p['measurement_max_gap_s'],
-            wait_s=p['measurement_wait_s'],
-            reference_cycle=p['reference_cycle'],
-            soc0=self._soc0(),
-        )
+    # -- the stage's state (read by diagnostics, the pipeline and the tests) --------------------
+    vehicle = property(lambda self: self.stage.vehicle)
+    model = property(lambda self: self.stage.model)
+    cal = property(lambda self: self.stage.cal)
+    mode = property(lambda self: self.stage.mode)
+    accepted = property(lambda self: self.stage.accepted)
+    resets = property(lambda self: self.stage.resets)
+    last_reset = property(lambda self: self.stage.last_reset)
 
     @property
     def rejected(self) -> int:
@@ -280,37 +263,16 @@ class ModelNode(Node):
         )
 
     # -- parameters / reset ---------------------------------------------------------------------
-    def _soc0(self) -> Optional[float]:
-        s = self.params['soc0']
-        return None if s < 0 else s
-
-    def _load(self, vehicle: str):
-        """The preset with the ``mass_kg`` parameter applied."""
-        veh = load_vehicle(vehicle)
-        m = self.params['mass_kg']
-        return veh if m < 0 else replace(veh, mass_kg=float(m))
-
     def _param_changed(self, name, value):
         if name == 'vehicle':
-            self.vehicle = self._load(value)
-            self.model = StreamingModel(self.vehicle, soc0=self._soc0())
-            self.cal = self._calibration()
-            self._restart('vehicle changed to ' + self.vehicle.name)
+            self.stage.set_vehicle(value)
 
     def _restart(self, why: str):
-        self.model.reset(self._soc0())
-        if self.cal is not None:
-            self.cal.reset(self._soc0())
-        self._last_meas_t = None
-        self._last_t = None
-        self._last_v = None
-        self.resets += 1
-        self.last_reset = why
+        self.stage.restart(why)
+
+    def _note(self, level: str, text: str) -> None:
         log = self.get_logger()
-        if why.startswith('time'):
-            log.warn(f'model reset ({why}); SOC {self.model.soc:.4f}')
-        else:
-            log.info(f'model reset ({why}); SOC {self.model.soc:.4f}')
+        (log.warn if level == 'warn' else log.info)(text)
         diag = getattr(self, 'diag', None)
         if diag is not None:
             diag.poke()
@@ -365,15 +327,7 @@ class ModelNode(Node):
         measurement stream (non-finite: a sample without a value)."""
         self.measurements += 1
         t = stamp_to_s(msg.header.stamp)
-        if not math.isfinite(t):
-            return
-        last = self._last_meas_t
-        if last is not None and last - t > self.params['time_jump_reset_s'] > 0.0:
-            self.cal.clear_measurements()  # the stream restarted its time (looped bag)
-        self._last_meas_t = t
-        v, i = msg.voltage, -msg.current
-        p = v * i if (math.isfinite(v) and math.isfinite(i)) else None
-        self._publish_windows(self.cal.add_measurement(t, p))
+        self._publish_windows(self.stage.measurement(t, msg.voltage, -msg.current))
 
     def _publish_windows(self, windows):
         for w in windows:
@@ -395,57 +349,25 @@ class ModelNode(Node):
 
     def _on_sample(self, msg: DriveSample):
         self.received += 1
-        p = self.params
         t = stamp_to_s(msg.header.stamp)
-        v, g = msg.speed_mps, msg.grade_rad
         aux = msg.aux_power_w if msg.has_aux_power else None
-        if not (math.isfinite(v) and math.isfinite(g) and (aux is None or math.isfinite(aux))):
-            return self._reject('non_finite', f'speed={v!r} grade={g!r} aux={aux!r}')
-        if v < 0.0:
-            return self._reject('negative_speed', f'speed {v:.3f} m/s')
-        if v > p['max_speed_mps']:
-            return self._reject('speed_too_high', f'speed {v:.1f} m/s > {p["max_speed_mps"]}')
-        if abs(g) > p['max_grade_rad']:
-            return self._reject('grade_too_large', f'grade {g:.3f} rad')
-        if aux is not None and aux < 0.0:
-            return self._reject('negative_aux_power', f'aux power {aux:.1f} W')
-        if self._last_t is not None:
-            dt = t - self._last_t
-            if dt <= 0.0:
-                if -dt > p['time_jump_reset_s'] > 0.0:
-                    self._restart(f'time jumped back by {-dt:.3f} s')
-                else:
-                    return self._reject(
-                        'stamp_not_increasing', f'stamp {t:.9f} after {self._last_t:.9f}'
-                    )
-            elif abs(v - self._last_v) / dt > p['max_accel_mps2']:
-                return self._reject(
-                    'accel_too_large', f'{(v - self._last_v) / dt:.1f} m/s^2 over {dt:.3f} s'
-                )
-        if self._last_t is None:
-            self._t_start = t
-        r = self.model.step(t, v, g, aux)
-        out = r  # what the outputs carry: the open loop, or the calibrated chain
-        windows = ()
-        if self.cal is not None:
-            windows = self.cal.add_row(t, r, msg.header)
-            if self.mode == 'apply':
-                out = self.cal.calibrated_step(t, v, g, aux, r.distance_m)
+        res = self.stage.sample(t, msg.speed_mps, msg.grade_rad, aux, msg.header)
+        if res is None:
+            return  # rejected (counted and logged by _reject)
+        out = res.out
         state = self._to_state(msg, out)
         if not all(math.isfinite(getattr(state, f)) for f in self._state_floats):
-            # must not happen; never publish NaN
+            # must not happen (the stage checks the step's floats); never publish NaN
             return self._reject('non_finite_output', 'the model produced a non-finite value')
-        self._last_t, self._last_v = t, v
-        self.accepted += 1
         self._limits_seen |= state.limits
         self._state_pub.publish(state)
         self._bs_pub.publish(self._to_battery_state(state))
         if self._ol_pub is not None:
-            self._ol_pub.publish(self._open_loop_battery_state(msg.header, r))
-        if self.accepted % p['totals_every_n'] == 0:
-            self._tot_pub.publish(self._totals(msg, out, t - self._t_start))
-        if windows:
-            self._publish_windows(windows)
+            self._ol_pub.publish(self._open_loop_battery_state(msg.header, res.open_loop))
+        if self.accepted % self.params['totals_every_n'] == 0:
+            self._tot_pub.publish(self._totals(msg, out, res.duration_s))
+        if res.windows:
+            self._publish_windows(res.windows)
 
     def _to_state(self, sample: DriveSample, r) -> PowertrainState:
         s = PowertrainState()

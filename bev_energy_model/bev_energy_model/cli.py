@@ -20,6 +20,7 @@ COMMANDS = {
     'import-tum': 'import_tum',
     'report': 'report',
     'forecast': 'forecast',
+    'fleet': 'fleet',
 }
 
 

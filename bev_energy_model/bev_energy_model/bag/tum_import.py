@@ -165,6 +165,60 @@ def trip_epoch_s(trip_csv: Union[str, Path]) -> tuple:
     )
 
 
+def trip_streams(trip_csv: Union[str, Path], current_sign: str = 'charging') -> Dict[str, Any]:
+    """What :func:`import_tum` writes of a trip, as arrays per row (bev fleet reads a trip file
+    through this, not through a bag): ``stamp_ns``; ``drive_ok`` (a drive sample is written) with
+    ``speed_mps``, ``grade_rad``, ``has_aux`` + ``aux_w``, ``ambient_c`` (NaN: none); ``pack_ok``
+    (a battery/state is written) with ``voltage_v``, ``current_a`` (+ = discharging),
+    ``battery_temp_c`` (NaN: none); ``soc_ok`` with ``bms_soc``.  The same rules as the import
+    (a test checks that the two agree): the trip start from Overview.csv, the LV base load, the
+    current-sign check (ValueError as import_tum's)."""
+    import numpy as np
+
+    from bev_energy_model.core.tum import (
+        LV_BASE_LOAD_W,
+        current_sign_check,
+        hvac_valid,
+        load_tum_trip,
+        total_aux_power_w,
+    )
+
+    trip = load_tum_trip(trip_csv, current_sign=current_sign)
+    sign = current_sign_check(trip)
+    if sign.verdict == 'flipped':
+        raise ValueError(
+            f'{trip_csv}: the current sign contradicts the drive: while the car accelerates '
+            f'({sign.accel_s:.0f} s) the pack would be charging ({sign.energy_wh:.0f} Wh, '
+            f'discharge share {sign.ratio:+.2f})'
+        )
+    epoch, _src = trip_epoch_s(trip_csv)
+    valid = trip.valid
+    n = len(trip)
+    none = np.zeros(n, bool)
+    aux = total_aux_power_w(trip, LV_BASE_LOAD_W)
+    aux_ok = hvac_valid(trip) & np.isfinite(aux)
+    t = np.asarray(trip.time_s, float)
+    bt_ok = valid.get('batt_temp', none)
+    amb_ok = valid.get('amb_temp', none)
+    soc_ok = valid.get('soc', none) & np.isfinite(trip.bms_soc)
+    grade = np.asarray(trip.grade_rad, float)
+    return {
+        'stamp_ns': np.round((epoch + t) * 1e9).astype(np.int64),
+        'drive_ok': np.asarray(valid['speed_kmh'], bool),
+        'speed_mps': np.maximum(np.asarray(trip.speed_mps, float), 0.0),
+        'grade_rad': np.where(np.isfinite(grade), grade, 0.0),
+        'has_aux': aux_ok,
+        'aux_w': np.where(aux_ok, np.maximum(aux, 0.0), 0.0),
+        'ambient_c': np.where(amb_ok, trip.ambient_temperature_c, np.nan),
+        'pack_ok': np.asarray(valid['voltage'] & valid['current'], bool),
+        'voltage_v': np.asarray(trip.pack_voltage_v, float),
+        'current_a': np.asarray(trip.pack_current_a, float),
+        'battery_temp_c': np.where(bt_ok, trip.battery_temperature_c, np.nan),
+        'soc_ok': soc_ok,
+        'bms_soc': np.asarray(trip.bms_soc, float),
+    }
+
+
 def import_tum(
     trip_csv: Union[str, Path],
     out_bag: Union[str, Path],

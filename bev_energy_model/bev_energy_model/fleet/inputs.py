@@ -8,7 +8,12 @@ still a drive: its row says so.
 Decoding (:func:`load_drive`) gives what a replay would feed the nodes:
 
 * a bag: ``drive_sample`` and the measured pack (``pack/battery_state`` or ``battery/state``,
-  as bev replay picks it), in the bag's log order, read from the CDR bytes (bag.cdr; the
+  as bev replay picks it), fed in stamp order (a drive sample first at equal stamps: for an
+  imported trip that is the bag's log order; a ``bev run`` bag's log order is the order its
+  recorder received them, the drive samples up to a flow-control window ahead of the
+  measurements, which a replay's executor does not reproduce either - the stages' results do
+  not depend on the order within ``measurement_wait_s`` / ``calibration_delay_s``, a test
+  compares with bev replay on both kinds), read from the CDR bytes (bag.cdr; the
   BatteryState values are float32, as the messages carry them); the reference SOC from
   ``reference/bms_soc`` (a TUM import) or ``pack/truth`` (a ``bev run`` bag);
 * a trip file: what ``bev import-tum`` would write into the bag (bag.tum_import.trip_streams),
@@ -135,7 +140,6 @@ def _load_bag(p: Path) -> Tuple[DriveInput, dict]:
         d_t, d_v, d_g, d_a, d_amb = [], [], [], [], []
         m_t, m_v, m_i, m_temp = [], [], [], []
         r_t, r_s = [], []
-        order = []
         nan = math.nan
         ds, bs = cdr.drive_sample_fields, cdr.battery_state_fields
         try:
@@ -148,14 +152,12 @@ def _load_bag(p: Path) -> Tuple[DriveInput, dict]:
                     d_g.append(g)
                     d_a.append(aux if has_aux else nan)
                     d_amb.append(amb if has_amb else nan)
-                    order.append(0)
                 elif k == 1:
                     ns, v, temp, cur, _pct = bs(m.data)
                     m_t.append(ns)
                     m_v.append(v)
                     m_i.append(-cur)  # BatteryState: negative while discharging
                     m_temp.append(temp)
-                    order.append(1)
                 elif ref_kind == 'bms':
                     ns, _v, _temp, _cur, pct = bs(m.data)
                     if math.isfinite(pct):
@@ -182,7 +184,6 @@ def _load_bag(p: Path) -> Tuple[DriveInput, dict]:
         temperature_c=np.asarray(m_temp, float),
         ref_t=_stamps_s(r_t),
         ref_soc=np.asarray(r_s, float),
-        order=np.asarray(order, np.int8),
         ambient_c=np.asarray(d_amb, float),
     )
     if not len(drive.drive_t):

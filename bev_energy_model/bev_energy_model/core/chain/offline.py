@@ -4,8 +4,9 @@ feeds the nodes, without ROS (``bev fleet``; a test proves it equals ``bev repla
 :class:`DriveInput` holds a drive as arrays: drive samples (stamp, speed, grade, aux power or
 NaN = none), measured pack samples (stamp, terminal V, I + = discharging, battery temperature
 or NaN) and a reference SOC (the BMS's or a simulated pack's truth) for scoring, plus the feed
-order (``order``: 0 = the next drive sample, 1 = the next measurement), i.e. the bag's log order
-(a replay plays a bag in log order) or, for a trip file, the order ``bev import-tum`` writes it.
+order (``order``: 0 = the next drive sample, 1 = the next measurement; default: stamp order, a
+drive sample first at equal stamps - the order ``bev import-tum`` writes a trip and a replay
+plays it).
 
 :func:`run_chain` wires what the replay's topics wire: a drive sample goes to the model stage
 (its powertrain current on to the EKF as the model-current fallback, its closed calibration

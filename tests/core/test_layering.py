@@ -3,6 +3,7 @@
     commands / cli      the command line
     pipeline            orchestration (between commands and nodes)
     nodes               thin ROS wrappers
+    fleet               bev fleet's workers and results (no ROS: a Dask worker needs no rclpy)
     report, bag         bags and reports (no ROS node code)
     core                the physics: pure Python + numpy
     (base)              the package root and ``errors``: every floor may import them, they
@@ -24,7 +25,7 @@ from pathlib import Path
 
 PKG = 'bev_energy_model'
 SRC = Path(__file__).resolve().parents[2] / 'bev_energy_model' / PKG
-FLOORS = ('core', 'bag', 'report', 'nodes', 'pipeline', 'commands', 'cli')
+FLOORS = ('core', 'bag', 'report', 'fleet', 'nodes', 'pipeline', 'commands', 'cli')
 BASE = ('', 'errors')  # the package root (__version__) and the shared start-up error
 _ROS_TOP = {
     'rclpy',
@@ -163,3 +164,9 @@ def test_pipeline_does_not_import_commands():
     assert (
         _violations('pipeline', _ours_outside('pipeline', 'nodes', 'report', 'bag', 'core')) == []
     )
+
+
+def test_fleet_imports_no_ros_and_no_nodes():
+    """bev fleet's workers run core.chain: no rclpy, no messages, nothing of nodes / pipeline."""
+    assert _violations('fleet', _is_ros) == []
+    assert _violations('fleet', _ours_outside('fleet', 'report', 'bag', 'core')) == []

@@ -37,7 +37,8 @@ MEASUREMENT_TOPICS = ('/pack/battery_state', '/battery/state')
 
 
 def _is_bag_dir(p: Path) -> bool:
-    return p.is_dir() and ((p / 'metadata.yaml').is_file() or any(p.glob('*.mcap')))
+    """A rosbag2 folder (metadata.yaml); a folder of bare .mcap files is a folder of drives."""
+    return p.is_dir() and (p / 'metadata.yaml').is_file()
 
 
 def expand_inputs(items: List[str]) -> List[Tuple[str, str]]:
@@ -60,7 +61,7 @@ def expand_inputs(items: List[str]) -> List[Tuple[str, str]]:
                         continue
                     for f in sorted(files):
                         q = r / f
-                        if _is_trip_file(q) or (q.suffix == '.mcap' and not _is_bag_dir(r)):
+                        if _is_trip_file(q) or q.suffix == '.mcap':
                             out.append((q.stem, str(q)))
             elif _is_bag_dir(p):
                 out.append((p.name, str(p)))

@@ -41,6 +41,7 @@ bench: setup validate-venv
 	@source env.sh && python bench/bench_pipeline.py
 	@source env.sh && python bench/bench_bag.py
 	@source env.sh && python bench/bench_calibration.py
+	@source env.sh && python bench/bench_fleet.py
 
 validate: setup validate-venv
 	@source env.sh && python validate/validate_tum.py

@@ -69,8 +69,9 @@ def main(args) -> int:
         from bev_energy_model.report import ReportError, build_report
         from bev_energy_model.report.extract import work_estimate
         from bev_energy_model.report.figures import FIGURE_WORK, FIGURES
+        from bev_energy_model.report.markdown import comparison_markdown, comparison_row
         from bev_energy_model.report.progress import Planned, Progress
-        from bev_energy_model.report.summary import comparison_markdown, comparison_row, jsonable
+        from bev_energy_model.report.summary import jsonable
     except ImportError as exc:  # matplotlib / numpy / rclpy missing
         _err(f'cannot load the report ({exc}); source env.sh')
         return 2

@@ -22,7 +22,7 @@ def build_report(bag, out_dir, progress=None):
     import json
     from pathlib import Path
 
-    from bev_energy_model.report import figures, summary
+    from bev_energy_model.report import figures, markdown, summary
 
     out = Path(out_dir)
     data = load_bag(bag, progress=progress)
@@ -32,5 +32,5 @@ def build_report(bag, out_dir, progress=None):
     s['figures'] = made
     s['figures_skipped'] = skipped
     (out / 'summary.json').write_text(json.dumps(summary.jsonable(s), indent=2) + '\n')
-    (out / 'summary.md').write_text(summary.to_markdown(s))
+    (out / 'summary.md').write_text(markdown.to_markdown(s))
     return s

@@ -17,8 +17,12 @@ arrival:
     battery_state_topic: pack/battery_state
     # drive samples faster than this are ignored for the distance [m/s] (range 1.0 .. 200.0). Can be changed at run time.
     max_speed_mps: 70.0
-    # vehicle mass in place of the preset's mass_kg (as model_node's: the calibration's mass factor is relative to it); -1 = the preset's [kg] (range -1.0 .. 60000.0). Read-only after start.
+    # vehicle mass in place of the preset's mass_kg (as model_node's: the calibration's factors are relative to it; e.g. the TUM test car as driven, 1370 kg, which bev import-tum's bags ask for); -1 = the preset's [kg] (range -1.0 .. 60000.0). Read-only after start.
     mass_kg: -1.0
+    # rolling resistance coefficient in place of the preset's rolling_resistance (as model_node's: the calibration's factors are relative to it; a setting to try: bev fleet sweep -p energy_model:c_rr:=0.008,0.010); -1 = the preset's [1] (range -1.0 .. 0.1). Read-only after start.
+    c_rr: -1.0
+    # aerodynamic drag coefficient in place of the preset's drag_coefficient (as model_node's: the calibration's factors are relative to it); -1 = the preset's [1] (range -1.0 .. 2.0). Read-only after start.
+    c_d: -1.0
     # route plan CSV (bev route from-trip) published latched on route_plan at start-up and used as the plan; '' = wait for a plan on route_plan. Read-only after start.
     route_file: ''
     # a stamp this much earlier than the last restarts the distance driven (and an origin-at-stamp plan with it) [s] (range 0.0 .. 1000000.0). Can be changed at run time.

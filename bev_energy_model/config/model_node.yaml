@@ -9,8 +9,12 @@ energy_model:
     vehicle: bmw_i3_2014
     # initial model SOC, applied at start and reset; -1 = the preset's soc_initial [1] (range -1.0 .. 1.0). Can be changed at run time.
     soc0: -1.0
-    # vehicle mass in place of the preset's mass_kg (e.g. the TUM test car as driven, 1370 kg, which bev import-tum's bags ask for); -1 = the preset's [kg] (range -1.0 .. 60000.0). Read-only after start.
+    # vehicle mass in place of the preset's mass_kg (the model; e.g. the TUM test car as driven, 1370 kg, which bev import-tum's bags ask for); -1 = the preset's [kg] (range -1.0 .. 60000.0). Read-only after start.
     mass_kg: -1.0
+    # rolling resistance coefficient in place of the preset's rolling_resistance (the model; a setting to try: bev fleet sweep -p energy_model:c_rr:=0.008,0.010); -1 = the preset's [1] (range -1.0 .. 0.1). Read-only after start.
+    c_rr: -1.0
+    # aerodynamic drag coefficient in place of the preset's drag_coefficient (the model); -1 = the preset's [1] (range -1.0 .. 2.0). Read-only after start.
+    c_d: -1.0
     # samples faster than this are rejected [m/s] (range 1.0 .. 200.0). Can be changed at run time.
     max_speed_mps: 70.0
     # samples implying a larger |acceleration| are rejected [m/s^2] (range 0.5 .. 100.0). Can be changed at run time.

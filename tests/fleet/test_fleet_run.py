@@ -73,15 +73,19 @@ def test_run_table_errors_resume_force(trips, tmp_path):
 
 
 def test_sweep_column_per_parameter(trips, tmp_path):
+    """The issue's own example: the rolling resistance swept over three values."""
     out = tmp_path / 'sweep'
-    _bev('fleet', 'sweep', trips / 'TripA05.csv', '--param', 'energy_model:mass_kg:=1300,1600',
-         '--out', out, '--workers', '1')  # fmt: skip
+    _bev('fleet', 'sweep', trips / 'TripA05.csv', '--param',
+         'energy_model:c_rr:=0.008,0.010,0.012', '--out', out, '--workers', '1')  # fmt: skip
     rows = _rows(out)
-    assert len(rows) == 2
-    a = rows[('TripA05', 'energy_model:mass_kg=1300')]
-    b = rows[('TripA05', 'energy_model:mass_kg=1600')]
-    assert a['energy_model:mass_kg'] == '1300' and b['energy_model:mass_kg'] == '1600'
-    assert b['open_loop_energy_wh'] > a['open_loop_energy_wh']  # heavier: more energy
+    assert len(rows) == 3
+    by_c = {float(r['energy_model:c_rr']): r for r in rows.values()}
+    assert sorted(by_c) == [0.008, 0.010, 0.012]
+    e = []
+    for c in sorted(by_c):
+        assert by_c[c]['status'] == 'ok', by_c[c]['status']
+        e.append(by_c[c]['open_loop_energy_wh'])
+    assert e[0] < e[1] < e[2]  # more rolling resistance: more energy, open loop
 
 
 def test_bad_outputs_and_arguments(trips, tmp_path):

@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import bisect
 from collections import deque
-from dataclasses import replace
 import math
 import time
 from typing import List, Optional
@@ -67,6 +66,7 @@ from bev_energy_model.core.arrival import (
     calibration_from_fields,
     prior_calibration,
 )
+from bev_energy_model.core.chain.model_stage import vehicle_as_set
 from bev_energy_model.core.forecast import ForecastConfig
 from bev_energy_model.core.route import PlanError, RoutePlan, RouteSegment, read_plan_csv
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
@@ -86,6 +86,7 @@ from bev_energy_model.nodes.common import (
     vehicle_param,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, WARN, NodeDiagnostics
+from bev_energy_model.nodes.vehicle_overrides import vehicle_override_params
 from bev_msgs.msg import (
     ArrivalEstimate,
     DriveSample,
@@ -151,21 +152,7 @@ PARAMS = [
         lo=1.0,
         hi=200.0,
     ),
-    Param(
-        'mass_kg',
-        -1.0,
-        "vehicle mass in place of the preset's mass_kg (as model_node's: the calibration's mass "
-        "factor is relative to it); -1 = the preset's",
-        'kg',
-        lo=-1.0,
-        hi=60000.0,
-        validate=lambda v: (
-            None
-            if v == -1.0 or 200.0 <= v <= 60000.0
-            else 'mass_kg must be -1 or in [200, 60000] kg'
-        ),
-        read_only=True,
-    ),
+    *vehicle_override_params("as model_node's: the calibration's factors are relative to it"),
     Param(
         'route_file',
         '',
@@ -286,8 +273,7 @@ class ArrivalNode(Node):
             self.vehicle = load_vehicle(p['vehicle'])
         except (PresetError, OSError) as exc:
             raise StartupError(str(exc)) from None
-        if p['mass_kg'] > 0:
-            self.vehicle = replace(self.vehicle, mass_kg=float(p['mass_kg']))
+        self.vehicle = vehicle_as_set(self.vehicle, p.values)
         self._own_plan = None
         if p['route_file']:
             try:

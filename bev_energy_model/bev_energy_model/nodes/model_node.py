@@ -89,6 +89,7 @@ from bev_energy_model.nodes.common import (
     vehicle_param,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, NodeDiagnostics
+from bev_energy_model.nodes.vehicle_overrides import vehicle_override_params
 from bev_msgs.msg import DriveSample, EnergyTotals, ModelCalibration, PowertrainState
 
 PARAMS = [
@@ -98,21 +99,7 @@ PARAMS = [
         read_only=False,
     ),
     soc0_param('model SOC'),
-    Param(
-        'mass_kg',
-        -1.0,
-        "vehicle mass in place of the preset's mass_kg (e.g. the TUM test car as driven, 1370 "
-        "kg, which bev import-tum's bags ask for); -1 = the preset's",
-        'kg',
-        lo=-1.0,
-        hi=60000.0,
-        validate=lambda v: (
-            None
-            if v == -1.0 or 200.0 <= v <= 60000.0
-            else 'mass_kg must be -1 or in [200, 60000] kg'
-        ),
-        read_only=True,
-    ),
+    *vehicle_override_params('the model'),
     Param('max_speed_mps', 70.0, 'samples faster than this are rejected', 'm/s', lo=1.0, hi=200.0),
     Param(
         'max_accel_mps2',

@@ -66,12 +66,13 @@ def replay_nodes(with_ekf: bool, route: bool = False) -> List[str]:
 
 
 def _route_overrides(overrides, route: str) -> None:
-    """The arrival node's defaults: the route file, and the energy model's vehicle and mass
-    (the calibration's factors are relative to them; -p arrival:... overrides)."""
+    """The arrival node's defaults: the route file, and the energy model's vehicle, mass and
+    road-load coefficients (the calibration's factors are relative to them; -p arrival:...
+    overrides)."""
     arr = overrides.setdefault('arrival', {})
     arr.setdefault('route_file', str(route))
     model = overrides.get('energy_model', {})
-    for k in ('vehicle', 'mass_kg'):
+    for k in ('vehicle', 'mass_kg', 'c_rr', 'c_d'):
         if k in model:
             arr.setdefault(k, model[k])
 

@@ -45,6 +45,19 @@ class SampleOutput:
     duration_s: float
 
 
+def vehicle_as_set(veh, values: Mapping[str, Any]):
+    """``veh`` with the ``mass_kg``, ``c_rr`` and ``c_d`` of ``values`` in place of its mass,
+    rolling resistance and drag coefficient (each -1 or absent = the preset's;
+    nodes/vehicle_overrides.py declares them)."""
+    given = {
+        'mass_kg': values.get('mass_kg', -1.0),
+        'rolling_resistance': values.get('c_rr', -1.0),
+        'drag_coefficient': values.get('c_d', -1.0),
+    }
+    changes = {k: float(v) for k, v in given.items() if v is not None and v >= 0}
+    return replace(veh, **changes) if changes else veh
+
+
 class ModelStage:
     """See the module doc.  ``reject(reason, detail)``: a sample rejected by a rule; ``note(level,
     text)``: a reset ('warn' for a time jump, else 'info')."""
@@ -90,10 +103,8 @@ class ModelStage:
         return None if s < 0 else s
 
     def load(self, vehicle: str):
-        """The preset with the ``mass_kg`` parameter applied."""
-        veh = load_vehicle(vehicle)
-        m = self.values['mass_kg']
-        return veh if m < 0 else replace(veh, mass_kg=float(m))
+        """The preset with the ``mass_kg``, ``c_rr`` and ``c_d`` parameters applied."""
+        return vehicle_as_set(load_vehicle(vehicle), self.values)
 
     def set_vehicle(self, name: str) -> None:
         """A new vehicle (the ``vehicle`` parameter changed): model, calibration and reset."""

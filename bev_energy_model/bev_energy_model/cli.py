@@ -20,6 +20,8 @@ COMMANDS = {
     'import-tum': 'import_tum',
     'report': 'report',
     'forecast': 'forecast',
+    'route': 'route',
+    'fleet': 'fleet',
 }
 
 

@@ -58,6 +58,11 @@ _REQUIRED = {
     'simulate': ['--vehicle', 'v', '--cycle', 'c', '--out', 'x'],
     'import-tum': ['trip.csv', '--out', 'x'],
     'forecast': ['trip.csv'],
+    'route from-trip': ['trip.csv', '--out', 'x'],
+    'route show': ['x.csv'],
+    'route profile': ['x.csv', '--out', 'x'],
+    'fleet run': ['trip.csv', '--out', 'x'],
+    'fleet sweep': ['trip.csv', '--out', 'x', '--param', 'energy_model:c_rr:=0.01'],
 }
 
 BAD = [
@@ -83,7 +88,7 @@ BAD = [
 def test_bad_values_are_refused_naming_the_option(words, opt, capsys):
     parser = build_parser()
     for value in BAD:
-        argv = words + _REQUIRED.get(words[0], []) + [f'{opt}={value}']
+        argv = words + _REQUIRED.get(' '.join(words), []) + [f'{opt}={value}']
         try:
             parser.parse_args(argv)  # (parsing only: nothing runs)
             code = 0

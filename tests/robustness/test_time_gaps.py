@@ -141,7 +141,7 @@ def test_ekf_forward_jump_keeps_the_estimate_and_adds_no_distance(rig):
     times = [0.0, 1.0, 2.0, 2.0 + 1e6, 3.0 + 1e6, 4.0 + 1e6]
     for i, t in enumerate(times):
         dpub.publish(drive(i, t, 20.0))
-    assert rig.spin(lambda: node.distance_restarts == 1 and node._drive_t == times[-1])
+    assert rig.spin(lambda: node.distance_restarts == 1 and node.stage._drive_t == times[-1])
     for t in times:  # voltage unknown: the prediction alone, coulomb counting
         mpub.publish(battery(t, math.nan, 100.0))
     assert rig.spin(lambda: len(rig.got['soc_estimate']) == len(times))

@@ -35,6 +35,11 @@ __all__ = [
     'fraction',
     'aux_power_w',
     'speed_factor',
+    'mass_kg',
+    'segment_m',
+    'start_fraction',
+    'speed_mps',
+    'worker_count',
 ]
 
 
@@ -48,10 +53,11 @@ def number(
     lo_open: bool = False,
     integer: bool = False,
     what: str = '',
+    hi_open: bool = False,
 ) -> Callable[[str], float]:
     """An argparse ``type``: a finite number (an int with ``integer``) in [lo, hi] (lo excluded
-    with ``lo_open``; a bound may be a function, read when a value is converted); ``what`` is
-    added to the error (e.g. the unit)."""
+    with ``lo_open``, hi with ``hi_open``; a bound may be a function, read when a value is
+    converted); ``what`` is added to the error (e.g. the unit)."""
 
     def convert(text: str):
         inputs = _inputs()
@@ -70,8 +76,10 @@ def number(
             raise argparse.ArgumentTypeError(
                 f'must be {">" if lo_open else ">="} {_fmt(lo_)}{what}, got {text[:40]}'
             )
-        if hi_ is not None and x > hi_:
-            raise argparse.ArgumentTypeError(f'must be <= {_fmt(hi_)}{what}, got {text[:40]}')
+        if hi_ is not None and (x >= hi_ if hi_open else x > hi_):
+            raise argparse.ArgumentTypeError(
+                f'must be {"<" if hi_open else "<="} {_fmt(hi_)}{what}, got {text[:40]}'
+            )
         return x
 
     convert.__name__ = 'integer' if integer else 'number'  # argparse names the type in errors
@@ -96,3 +104,11 @@ aux_power_w = number(lo=0.0, hi=lambda: _inputs().DEFAULT_LIMITS.max_aux_power_w
 speed_factor = number(lo=1e-3, hi=1e6, what='x')
 #: a vehicle mass [kg], the range of model_node's ``mass_kg`` parameter
 mass_kg = number(lo=200.0, hi=60000.0, what=' kg')
+#: a route plan's segment length [m] (``--segment-m``): 10 m .. 1000 km
+segment_m = number(lo=10.0, hi=1e6, what=' m')
+#: where in a drive to start, as a fraction of its distance: [0, 1)
+start_fraction = number(lo=0.0, hi=1.0, hi_open=True)
+#: a vehicle speed [m/s] in [0, core.inputs.DEFAULT_LIMITS.max_speed_mps]
+speed_mps = number(lo=0.0, hi=lambda: _inputs().DEFAULT_LIMITS.max_speed_mps, what=' m/s')
+#: a number of worker processes: 1 .. 1024
+worker_count = number(lo=1, hi=1024, integer=True)

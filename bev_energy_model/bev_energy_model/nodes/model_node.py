@@ -75,7 +75,6 @@ by more than calibration_delay_s).  Levels by the diag_* parameters.
 
 from __future__ import annotations
 
-from dataclasses import replace
 import math
 from typing import List, Optional
 
@@ -83,10 +82,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
-from bev_energy_model.core.calibration import CalibrationConfig, OnlineCalibration
-from bev_energy_model.core.inputs import DEFAULT_LIMITS, InputError, InputLimits, check_sample
-from bev_energy_model.core.model import StreamingModel, limit_names
-from bev_energy_model.core.vehicle import PresetError, load_vehicle
+from bev_energy_model.core.chain import CALIBRATION_MODES, ModelStage
+from bev_energy_model.core.inputs import DEFAULT_LIMITS
+from bev_energy_model.core.model import limit_names
+from bev_energy_model.core.vehicle import PresetError
 from bev_energy_model.nodes.common import (
     START_PARAMS,
     Counters,
@@ -106,10 +105,8 @@ from bev_energy_model.nodes.common import (
     vehicle_param,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, NodeDiagnostics
+from bev_energy_model.nodes.vehicle_overrides import vehicle_override_params
 from bev_msgs.msg import DriveSample, EnergyTotals, ModelCalibration, PowertrainState
-
-#: values of the ``calibration`` parameter (see the module doc)
-CALIBRATION_MODES = ('apply', 'estimate', 'off')
 
 PARAMS = [
     vehicle_param(
@@ -118,21 +115,7 @@ PARAMS = [
         read_only=False,
     ),
     soc0_param('model SOC'),
-    Param(
-        'mass_kg',
-        -1.0,
-        "vehicle mass in place of the preset's mass_kg (e.g. the TUM test car as driven, 1370 "
-        "kg, which bev import-tum's bags ask for); -1 = the preset's",
-        'kg',
-        lo=-1.0,
-        hi=60000.0,
-        validate=lambda v: (
-            None
-            if v == -1.0 or 200.0 <= v <= 60000.0
-            else 'mass_kg must be -1 or in [200, 60000] kg'
-        ),
-        read_only=True,
-    ),
+    *vehicle_override_params('the model'),
     Param(
         'max_speed_mps',
         DEFAULT_LIMITS.max_speed_mps,
@@ -225,19 +208,18 @@ class ModelNode(Node):
     """The energy_model node: the streaming backward energy model, one step per DriveSample.
 
     Progress (read by the in-process pipeline): ``received`` drive samples, ``accepted`` ones
-    (each published one powertrain_state), ``rejected`` ones (by reason in ``counters``)."""
+    (each published one powertrain_state), ``rejected`` ones (by reason in ``counters``).  The
+    model and the calibration are core.chain.ModelStage (``self.stage``); this node converts
+    the messages."""
 
     def __init__(self, name: str = 'energy_model', **kwargs):
         super().__init__(name, **kwargs)
         self.counters = Counters()
         self.params = ParamSet(self, PARAMS, on_change=self._param_changed)
         try:
-            self.vehicle = self._load(self.params['vehicle'])
+            self.stage = ModelStage(self.params.values, reject=self._reject, note=self._note)
         except (PresetError, OSError) as exc:
             raise StartupError(str(exc)) from None
-        self.model = StreamingModel(self.vehicle, soc0=self._soc0(), limits=self._limits())
-        self.mode = self.params['calibration']
-        self.cal: Optional[OnlineCalibration] = self._calibration()
         qos = data_qos(self.params['qos_depth'])
         self._state_pub = self.create_publisher(PowertrainState, 'powertrain_state', qos)
         self._bs_pub = self.create_publisher(BatteryState, 'model/battery_state', qos)
@@ -259,20 +241,8 @@ class ModelNode(Node):
             DriveSample, 'drive_sample', guarded(self, self.counters, self._on_sample), qos
         )
         self.create_service(Trigger, '~/reset', guarded(self, self.counters, self._on_reset))
-        self._last_t: Optional[float] = None
-        self._last_v: Optional[float] = None
-        self._t_start = 0.0
-        self.accepted = 0
         self.received = 0
-        self.resets = 0
-        self.last_reset = ''
-        self.segments: List[dict] = []  # totals of the segments a reset ended
-        self._seg_accepted = 0  # accepted samples of the running segment
-        self._last_r = None  # the last StepResult of the running segment
-        self.time_base_restarts = 0
-        self.last_time_base_restart = ''
         self._limits_seen = 0
-        self._last_meas_t: Optional[float] = None
         self.calibrations = 0  # model_calibration messages published
         self.measurements = 0  # pack/battery_state messages received
         self._state_floats = float_fields(PowertrainState)
@@ -288,21 +258,21 @@ class ModelNode(Node):
             f'{self.model.soc:.3f}, calibration {self.mode}'
         )
 
-    def _calibration(self) -> Optional[OnlineCalibration]:
-        if self.mode == 'off':
-            return None
-        p = self.params
-        cal = OnlineCalibration(
-            self.vehicle,
-            CalibrationConfig(step_mean_measurement=p['measurement_is_step_mean']),
-            delay_s=p['calibration_delay_s'],
-            max_gap_s=p['measurement_max_gap_s'],
-            wait_s=p['measurement_wait_s'],
-            reference_cycle=p['reference_cycle'],
-            soc0=self._soc0(),
-        )
-        cal.model.limits = self._limits()  # the calibrated chain takes the samples we accept
-        return cal
+    # -- the stage's state (read by diagnostics, the pipeline and the tests) --------------------
+    vehicle = property(lambda self: self.stage.vehicle)
+    model = property(lambda self: self.stage.model)
+    cal = property(lambda self: self.stage.cal)
+    mode = property(lambda self: self.stage.mode)
+    accepted = property(lambda self: self.stage.accepted)
+    resets = property(lambda self: self.stage.resets)
+    last_reset = property(lambda self: self.stage.last_reset)
+    time_base_restarts = property(lambda self: self.stage.time_base_restarts)
+    last_time_base_restart = property(lambda self: self.stage.last_time_base_restart)
+    segments = property(lambda self: self.stage.segments)
+
+    def segment_totals(self) -> Optional[dict]:
+        """Totals of the running segment (core.chain.ModelStage.segment_totals)."""
+        return self.stage.segment_totals()
 
     @property
     def rejected(self) -> int:
@@ -321,77 +291,18 @@ class ModelNode(Node):
         return self.received - self.accepted - self.rejected
 
     # -- parameters / reset ---------------------------------------------------------------------
-    def _soc0(self) -> Optional[float]:
-        s = self.params['soc0']
-        return None if s < 0 else s
-
-    def _limits(self) -> InputLimits:
-        p = self.params
-        return InputLimits(
-            max_speed_mps=p['max_speed_mps'],
-            max_grade_rad=p['max_grade_rad'],
-            max_accel_mps2=p['max_accel_mps2'],
-        )
-
-    def _load(self, vehicle: str):
-        """The preset with the ``mass_kg`` parameter applied."""
-        veh = load_vehicle(vehicle)
-        m = self.params['mass_kg']
-        return veh if m < 0 else replace(veh, mass_kg=float(m))
-
     def _param_changed(self, name, value):
         if name in ('max_speed_mps', 'max_grade_rad', 'max_accel_mps2'):
-            self.model.limits = self._limits()
-            if self.cal is not None:  # the calibrated chain takes the same samples
-                self.cal.model.limits = self.model.limits
+            self.stage.update_limits()
         if name == 'vehicle':
-            why = 'vehicle changed to ' + str(value)
-            self._end_segment(why)
-            self.vehicle = self._load(value)
-            self.model = StreamingModel(self.vehicle, soc0=self._soc0(), limits=self._limits())
-            self.cal = self._calibration()
-            self._restart(why, ended=True)
+            self.stage.set_vehicle(value)
 
-    def segment_totals(self) -> Optional[dict]:
-        """Totals of the running segment (since the start or the last reset; None before its
-        first sample): samples, distance_m, battery_energy_wh, duration_s (the time integrated:
-        gaps that restarted the time base left out), soc_start, soc_end."""
-        r = self._last_r
-        if r is None:
-            return None
-        return {
-            'samples': self._seg_accepted,
-            'distance_m': r.distance_m,
-            'battery_energy_wh': r.battery_energy_wh,
-            'duration_s': self._last_t - self._t_start,
-            'soc_start': self.model.soc0,
-            'soc_end': r.soc,
-        }
+    def _restart(self, why: str):
+        self.stage.restart(why)
 
-    def _end_segment(self, why: str) -> None:
-        """Keep the totals of the running segment (a reset is about to zero them)."""
-        seg = self.segment_totals()
-        if seg is not None:
-            self.segments.append(dict(seg, ended_by=why))
-        self._seg_accepted = 0
-        self._last_r = None
-
-    def _restart(self, why: str, ended: bool = False):
-        if not ended:
-            self._end_segment(why)
-        self.model.reset(self._soc0())
-        if self.cal is not None:
-            self.cal.reset(self._soc0())
-        self._last_meas_t = None
-        self._last_t = None
-        self._last_v = None
-        self.resets += 1
-        self.last_reset = why
+    def _note(self, level: str, text: str) -> None:
         log = self.get_logger()
-        if why.startswith('time'):
-            log.warn(f'model reset ({why}); SOC {self.model.soc:.4f}')
-        else:
-            log.info(f'model reset ({why}); SOC {self.model.soc:.4f}')
+        (log.warn if level == 'warn' else log.info)(text)
         diag = getattr(self, 'diag', None)
         if diag is not None:
             diag.poke()
@@ -448,15 +359,7 @@ class ModelNode(Node):
         measurement stream (non-finite: a sample without a value)."""
         self.measurements += 1
         t = stamp_to_s(msg.header.stamp)
-        if not math.isfinite(t):
-            return
-        last = self._last_meas_t
-        if last is not None and last - t > self.params['time_jump_reset_s'] > 0.0:
-            self.cal.clear_measurements()  # the stream restarted its time (looped bag)
-        self._last_meas_t = t
-        v, i = msg.voltage, -msg.current
-        p = v * i if (math.isfinite(v) and math.isfinite(i)) else None
-        self._publish_windows(self.cal.add_measurement(t, p))
+        self._publish_windows(self.stage.measurement(t, msg.voltage, -msg.current))
 
     def _publish_windows(self, windows):
         for w in windows:
@@ -476,71 +379,27 @@ class ModelNode(Node):
         )
         self.diag.poke()
 
-    def _time_base_restart(self, gap_s: float) -> None:
-        """A forward gap beyond max_gap_s: restart the time base, keep the state."""
-        self.model.restart_clock()
-        if self.cal is not None:  # the calibrated chain skips the gap too (its estimate kept)
-            self.cal.model.restart_clock()
-        self._t_start += gap_s  # the totals' duration leaves the gap out
-        self._last_t = None
-        self._last_v = None
-        self.time_base_restarts += 1
-        self.last_time_base_restart = (
-            f'stamp gap of {gap_s:.6g} s > max_gap_s {self.params["max_gap_s"]:g} s'
-        )
-        self.get_logger().warn(
-            f'{self.last_time_base_restart}: restarting the time base (the gap is not '
-            f'integrated; SOC {self.model.soc:.4f} and totals kept; '
-            f'{self.time_base_restarts} so far)'
-        )
-        self.diag.poke()
-
     def _on_sample(self, msg: DriveSample):
         self.received += 1
-        p = self.params
         t = stamp_to_s(msg.header.stamp)
-        v, g = msg.speed_mps, msg.grade_rad
         aux = msg.aux_power_w if msg.has_aux_power else None
-        # the sample's own values first (core.inputs), so that a bad sample never moves the time
-        why = check_sample(self.model.limits, t, v, g, aux)
-        if why is not None:
-            return self._reject(*why)
-        last = self._last_t
-        if last is not None:
-            dt = t - last
-            if dt <= 0.0 and -dt > p['time_jump_reset_s'] > 0.0:
-                self._restart(f'time jumped back by {-dt:.3f} s')
-            elif dt > p['max_gap_s']:
-                self._time_base_restart(dt)
-        if self._seg_accepted == 0:  # the first sample of a segment (start, reset)
-            self._t_start = t
-        try:
-            r = self.model.step(t, v, g, aux)  # the step rules: stamp order, dt, acceleration
-        except InputError as exc:
-            return self._reject(exc.reason, exc.detail)
-        out = r  # what the outputs carry: the open loop, or the calibrated chain
-        windows = ()
-        if self.cal is not None:
-            windows = self.cal.add_row(t, r, msg.header)
-            if self.mode == 'apply':
-                out = self.cal.calibrated_step(t, v, g, aux, r.distance_m)
+        res = self.stage.sample(t, msg.speed_mps, msg.grade_rad, aux, msg.header)
+        if res is None:
+            return  # rejected (counted and logged by _reject)
+        out = res.out
         state = self._to_state(msg, out)
         if not all(math.isfinite(getattr(state, f)) for f in self._state_floats):
-            # must not happen; never publish NaN
+            # must not happen (the stage checks the step's floats); never publish NaN
             return self._reject('non_finite_output', 'the model produced a non-finite value')
-        self._last_t, self._last_v = t, v
-        self._last_r = out  # the segment's totals are those energy_totals carries
-        self.accepted += 1
-        self._seg_accepted += 1
         self._limits_seen |= state.limits
         self._state_pub.publish(state)
         self._bs_pub.publish(self._to_battery_state(state))
         if self._ol_pub is not None:
-            self._ol_pub.publish(self._open_loop_battery_state(msg.header, r))
-        if self.accepted % p['totals_every_n'] == 0:
-            self._tot_pub.publish(self._totals(msg, out, t - self._t_start))
-        if windows:
-            self._publish_windows(windows)
+            self._ol_pub.publish(self._open_loop_battery_state(msg.header, res.open_loop))
+        if self.accepted % self.params['totals_every_n'] == 0:
+            self._tot_pub.publish(self._totals(msg, out, res.duration_s))
+        if res.windows:
+            self._publish_windows(res.windows)
 
     def _to_state(self, sample: DriveSample, r) -> PowertrainState:
         s = PowertrainState()

@@ -136,7 +136,8 @@ class Pipeline(ChainWatch):
 
     #: why the run ended early (a stall, cross-talk), or None
     error: Optional[str] = None
-    #: how long foreign publishers that sent nothing and left were on our topics [s]
+    #: how long foreign publishers that sent nothing were on our topics (until they left, or
+    #: the run ended while discovery still showed them) [s]
     foreign_seen: List[float] = field(default_factory=list)
     #: a signal asked the run to stop (set by :func:`execute`'s handler)
     stop_signal: Optional[int] = None
@@ -179,7 +180,18 @@ class Pipeline(ChainWatch):
             return True
         if ekf.received < self.measurements() or m.estimates < ekf.published:
             return False
-        return self._ranges_done(ekf)
+        return self._ranges_done(ekf) and self._arrival_done(ekf, self.published())
+
+    def _arrival_done(self, ekf, drives: int) -> bool:
+        """The arrival node (with --route) has every drive sample and SOC estimate; the
+        estimates still waiting for a later drive sample are then made (nothing more comes)."""
+        arr = self.nodes.get('arrival')
+        if arr is None:
+            return True
+        if arr.drive_received < drives or arr.soc_received < ekf.published:
+            return False
+        arr.flush_final()
+        return True
 
     def _ranges_done(self, ekf) -> bool:
         """The EKF's range estimates waiting for a model calibration are out: once it has every
@@ -263,6 +275,9 @@ class Pipeline(ChainWatch):
                     break
         finally:
             self.wall_s = time.monotonic() - t0
+        if foreign_since is not None and 'another process publishes' not in (self.error or ''):
+            # the run ended (a signal, the end) before discovery showed it gone: still said
+            self._log_foreign_left(time.monotonic() - foreign_since, at_end=True)
         if rec is not None:
             rec.drain()
             rec.close()
@@ -309,6 +324,10 @@ class Pipeline(ChainWatch):
                     '/range_estimate': m.ranges,
                 }
             )
+        arr = self.nodes.get('arrival')
+        if arr is not None:  # its latched plan (from route_file) and its estimates
+            want['/route_plan'] = 1
+            want['/arrival_estimate'] = arr.published
         rec = self.nodes.get('recorder')
         if rec is not None:  # only what the recorder was told to record (`topics`, regex)
             want = {t: n for t, n in want.items() if rec.wants(t)}

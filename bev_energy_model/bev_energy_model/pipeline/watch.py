@@ -173,10 +173,14 @@ class ChainWatch:
         if found:
             raise StartupError(self.foreign_error(found))
 
-    def _log_foreign_left(self, seen_s: float) -> None:
+    def _log_foreign_left(self, seen_s: float, at_end: bool = False) -> None:
+        """A foreign publisher that sent nothing was on our topics for ``seen_s`` and left
+        (``at_end``: was still there, as far as discovery knew, when the run ended - its
+        departure may not have been seen yet; said all the same)."""
         self.foreign_seen.append(seen_s)
+        how = 'until the end of this run' if at_end else 'and left'
         self.monitor.get_logger().warn(
-            f'a publisher of another process was on our topics for {seen_s:.1f} s and left (a '
+            f'a publisher of another process was on our topics for {seen_s:.1f} s {how} (a '
             'second pipeline that refused to start?); none of its messages reached this run'
         )
 

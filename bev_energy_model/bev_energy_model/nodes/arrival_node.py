@@ -68,25 +68,21 @@ from bev_energy_model.core.arrival import (
 )
 from bev_energy_model.core.chain.model_stage import vehicle_as_set
 from bev_energy_model.core.forecast import ForecastConfig
-from bev_energy_model.core.route import PlanError, RoutePlan, RouteSegment, read_plan_csv
+from bev_energy_model.core.route import PlanError, read_plan_csv
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
+from bev_energy_model.nodes.arrival_params import PARAMS
 from bev_energy_model.nodes.common import (
     Counters,
-    Param,
     ParamSet,
     StartupError,
     data_qos,
     guarded,
     latched_qos,
-    qos_depth_param,
     run_node,
-    s_to_stamp,
     stamp_to_s,
-    time_jump_reset_param,
-    vehicle_param,
 )
-from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, WARN, NodeDiagnostics
-from bev_energy_model.nodes.vehicle_overrides import vehicle_override_params
+from bev_energy_model.nodes.diagnostics import WARN, NodeDiagnostics
+from bev_energy_model.nodes.route_msgs import plan_from_msg, plan_to_msg
 from bev_msgs.msg import (
     ArrivalEstimate,
     DriveSample,
@@ -94,75 +90,6 @@ from bev_msgs.msg import (
     SocEstimate,
 )
 from bev_msgs.msg import RoutePlan as RoutePlanMsg
-from bev_msgs.msg import RouteSegment as RouteSegmentMsg
-
-_F = ForecastConfig()
-
-
-def _check_min_soc(v: float):
-    return None if v == -1.0 or 0.0 <= v < 1.0 else 'min_soc must be -1 or in [0, 1)'
-
-
-PARAMS = [
-    vehicle_param(
-        'vehicle preset or YAML path of the energy model the estimate runs (its capacity is '
-        "the SOC basis, as the EKF's)"
-    ),
-    Param(
-        'min_soc',
-        -1.0,
-        "SOC treated as empty for the probability and the margin (a plan's min_arrival_soc "
-        "overrides it); -1 = the preset's soc_min",
-        '1',
-        lo=-1.0,
-        hi=0.99,
-        validate=lambda v: (
-            None if v == -1.0 or 0.0 <= v < 1.0 else 'min_soc must be -1 or in [0, 1)'
-        ),
-    ),
-    Param(
-        'publish_period_s',
-        1.0,
-        'period of arrival_estimate in the time of the input stamps',
-        's',
-        lo=0.01,
-        hi=3600.0,
-    ),
-    Param(
-        'confidence',
-        _F.confidence,
-        'probability the bounds are meant to cover (two-sided)',
-        '1',
-        lo=0.5,
-        hi=0.999,
-        read_only=True,
-    ),
-    Param(
-        'battery_state_topic',
-        'pack/battery_state',
-        'measured pack (sensor_msgs/BatteryState) whose temperature sets the regen limit; '
-        "'' = none",
-        read_only=True,
-    ),
-    Param(
-        'max_speed_mps',
-        70.0,
-        'drive samples faster than this are ignored for the distance',
-        'm/s',
-        lo=1.0,
-        hi=200.0,
-    ),
-    *vehicle_override_params("as model_node's: the calibration's factors are relative to it"),
-    Param(
-        'route_file',
-        '',
-        'route plan CSV (bev route from-trip) published latched on route_plan at start-up and '
-        "used as the plan; '' = wait for a plan on route_plan",
-        read_only=True,
-    ),
-    time_jump_reset_param('restarts the distance driven (and an origin-at-stamp plan with it)'),
-    qos_depth_param(),
-] + DIAG_PARAMS
 
 _STATUS = {
     ArrivalEstimate.STATUS_OK: 'ok',
@@ -178,80 +105,6 @@ _CORE_STATUS = {
     'arrived': ArrivalEstimate.STATUS_ARRIVED,
     'unreachable': ArrivalEstimate.STATUS_UNREACHABLE,
 }
-
-
-def plan_from_msg(msg) -> RoutePlan:
-    """bev_msgs/RoutePlan -> core RoutePlan (:class:`PlanError` for what it cannot express)."""
-    segs = []
-    for i, s in enumerate(msg.segments):
-        e0, e1 = (s.start_elevation_m, s.end_elevation_m) if s.has_elevation else (math.nan,) * 2
-        if s.has_elevation and not (math.isfinite(e0) and math.isfinite(e1)):
-            raise PlanError(f'segment {i}: has_elevation with a non-finite elevation')
-        segs.append(
-            RouteSegment(
-                length_m=float(s.length_m),
-                speed_mps=float(s.speed_mps),
-                start_elevation_m=float(e0),
-                end_elevation_m=float(e1),
-                grade_rad=float(s.grade_rad),
-                stops=int(s.stops),
-            )
-        )
-    if msg.aux_mode == RoutePlanMsg.AUX_AS_NOW:
-        aux = None
-    elif msg.aux_mode == RoutePlanMsg.AUX_GIVEN:
-        aux = float(msg.aux_power_w)
-        if not math.isfinite(aux):
-            raise PlanError(f'aux_power_w {aux!r} is not finite (aux_mode AUX_GIVEN)')
-    else:
-        raise PlanError(f'aux_mode {msg.aux_mode} is not AUX_AS_NOW (0) or AUX_GIVEN (1)')
-    if msg.origin == RoutePlanMsg.ORIGIN_AT_STAMP:
-        start = None
-    elif msg.origin == RoutePlanMsg.ORIGIN_DISTANCE:
-        start = float(msg.start_distance_m)
-    else:
-        raise PlanError(f'origin {msg.origin} is not ORIGIN_AT_STAMP (0) or ORIGIN_DISTANCE (1)')
-    sd = float(msg.stop_duration_s)
-    m = float(msg.min_arrival_soc)
-    plan = RoutePlan(
-        tuple(segs),
-        stop_duration_s=None if (math.isfinite(sd) and sd < 0) else sd,
-        aux_power_w=aux,
-        min_arrival_soc=None if (math.isfinite(m) and m < 0) else m,
-        start_distance_m=start,
-        plan_id=str(msg.plan_id),
-    )
-    return plan.check()
-
-
-def plan_to_msg(plan: RoutePlan, stamp_s: float = 0.0):
-    """core RoutePlan -> bev_msgs/RoutePlan (stamped ``stamp_s``; 0 = when received)."""
-    msg = RoutePlanMsg()
-    msg.header.stamp = s_to_stamp(stamp_s)
-    msg.plan_id = plan.plan_id
-    for s in plan.segments:
-        m = RouteSegmentMsg(length_m=float(s.length_m), speed_mps=float(s.speed_mps))
-        m.stops = int(s.stops)
-        if s.has_elevation:
-            m.has_elevation = True
-            m.start_elevation_m = float(s.start_elevation_m)
-            m.end_elevation_m = float(s.end_elevation_m)
-        else:
-            m.grade_rad = float(s.grade_rad)
-        msg.segments.append(m)
-    if plan.start_distance_m is None:
-        msg.origin = RoutePlanMsg.ORIGIN_AT_STAMP
-    else:
-        msg.origin = RoutePlanMsg.ORIGIN_DISTANCE
-        msg.start_distance_m = float(plan.start_distance_m)
-    msg.stop_duration_s = -1.0 if plan.stop_duration_s is None else float(plan.stop_duration_s)
-    if plan.aux_power_w is None:
-        msg.aux_mode = RoutePlanMsg.AUX_AS_NOW
-    else:
-        msg.aux_mode = RoutePlanMsg.AUX_GIVEN
-        msg.aux_power_w = float(plan.aux_power_w)
-    msg.min_arrival_soc = -1.0 if plan.min_arrival_soc is None else float(plan.min_arrival_soc)
-    return msg
 
 
 def _ema_step(prev: Optional[float], x: float, dt: float, tau: float) -> float:

@@ -34,6 +34,14 @@ variants: the second pass at the forecast (issue 13): the calibrated forecast wi
         only, no mass state, one road-load factor, no start-up transients) and the calibrated
         and open-loop forecasts blended by their variances, on the fit trips (where the choice
         is made) and then the held-out ones; slow (~10 min).
+persistence: does what the calibration learned by a checkpoint hold for the rest of the drive?
+        Per trip and checkpoint the calibration's correction D = (calibrated - open loop) /
+        measured and the correction the rest needed Y = (measured - open loop) / measured;
+        the least-squares forecast weight w* (Y ~ w D through the origin; with an intercept: a
+        systematic bias the calibration carries forward), its 5-95 % bootstrap over trips, and
+        |error| median/mean/worst of open loop + w D for w = 0, 0.5, 1 (w = 1: the calibrated
+        forecast).  FIT (with and without A03, whose log lacks a ~50 m descent) and HELD-OUT
+        apart; a forecast weight w < 1 would be chosen on FIT only (~1 min).
 
 Fit set (declared): the odd-numbered trips, A01 ... A15 and B03, B05, B11, B13, B21 (A13 is
 excluded as in validate_tum.py: an unlogged HV heater).  Everything fitted for the forecast - the
@@ -1056,19 +1064,83 @@ def part_variants(data: Path) -> None:
     print()
 
 
+def _persistence_stats(rows: List[Row], label: str, seed: int = 1) -> None:
+    """Forecast weight of the calibration's correction (see the module doc, persistence)."""
+    if not rows:
+        return
+    d = np.array([(r.cal_wh - r.ol_wh) / r.meas_wh for r in rows])
+    y = np.array([(r.meas_wh - r.ol_wh) / r.meas_wh for r in rows])
+    w = float(d @ y / (d @ d))
+    a_i, w_i = np.linalg.lstsq(np.c_[np.ones_like(d), d], y, rcond=None)[0]
+    trips = sorted({r.trip for r in rows})
+    rng = np.random.default_rng(seed)
+    idx = {t: [i for i, r in enumerate(rows) if r.trip == t] for t in trips}
+    boot = []
+    for _ in range(2000):
+        sel = np.concatenate([idx[t] for t in rng.choice(trips, len(trips))])
+        dd = d[sel] @ d[sel]
+        if dd > 0:
+            boot.append(float(d[sel] @ y[sel] / dd))
+    lo, hi = np.percentile(boot, [5, 95])
+    print(
+        f'  {label:<22} n={len(trips):2d} trips  w* = {w:.2f} (5-95 % over trips {lo:.2f}..'
+        f'{hi:.2f}; corr {np.corrcoef(d, y)[0, 1]:.2f});  with intercept: bias '
+        f'{100 * a_i:+.1f} %, w {w_i:.2f}'
+    )
+    for f in sorted({r.fraction for r in rows}):
+        sel = np.array([r.fraction == f for r in rows])
+        cells = []
+        for wt in (0.0, 0.5, 1.0):
+            e = 100.0 * np.abs(y[sel] - wt * d[sel])
+            cells.append(f'w={wt:.1f} {np.median(e):5.2f}/{np.mean(e):5.2f}/{np.max(e):5.1f}')
+        print(f'    {f:.0%}: ' + '  '.join(cells))
+
+
+def part_persistence(data: Path) -> None:
+    print(
+        '== does the calibration persist over the rest of the drive?   '
+        f'[{CMD.format("persistence")}]'
+    )
+    print(
+        '   Y = (measured - open loop) / measured, D = (calibrated - open loop) / measured; '
+        '|error| median/mean/worst [%] of open loop + w D (w = 1: calibrated, 0: open loop)'
+    )
+    t0 = time.perf_counter()
+    rows = evaluate_real(load_trips(data))
+    fit = [r for r in rows if r.group == 'fit']
+    _persistence_stats(fit, 'FIT')
+    _persistence_stats([r for r in fit if r.trip != 'TripA03'], 'FIT without TripA03')
+    _persistence_stats([r for r in rows if r.group == 'held'], 'HELD-OUT (reported)')
+    print(f'  ({time.perf_counter() - t0:.1f} s)')
+    print()
+
+
 # ------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         '--part',
         default='all',
-        choices=('real', 'sim', 'design', 'hvac', 'noise', 'prior', 'variants', 'all'),
+        choices=(
+            'real',
+            'sim',
+            'design',
+            'hvac',
+            'noise',
+            'prior',
+            'variants',
+            'persistence',
+            'all',
+        ),
     )
     ap.add_argument('--data', type=Path, default=DEFAULT_DATA)
     args = ap.parse_args(argv)
     parts = ('sim', 'real', 'design', 'hvac') if args.part == 'all' else (args.part,)
     if (
-        any(p in ('real', 'design', 'hvac', 'noise', 'prior', 'variants') for p in parts)
+        any(
+            p in ('real', 'design', 'hvac', 'noise', 'prior', 'variants', 'persistence')
+            for p in parts
+        )
         and not (args.data / 'Overview.csv').is_file()
     ):
         print(f'validate_forecast: TUM data not found at {args.data}', file=sys.stderr)
@@ -1088,6 +1160,8 @@ def main(argv=None) -> int:
             part_prior(args.data)
         elif p == 'variants':
             part_variants(args.data)
+        elif p == 'persistence':
+            part_persistence(args.data)
     return 0
 
 

@@ -21,6 +21,7 @@ COMMANDS = {
     'report': 'report',
     'forecast': 'forecast',
     'route': 'route',
+    'fleet': 'fleet',
 }
 
 

@@ -14,6 +14,7 @@ import time
 import pytest
 
 N_ROWS = 1200  # 2 min of each trip at 10 Hz
+N_CTRL_C = 24  # drives of the Ctrl-C test
 
 
 def _bev(*args, code=0, timeout=300):
@@ -117,7 +118,9 @@ def test_ctrl_c_keeps_what_is_done(trips, tmp_path):
     ins = [trips / 'TripA05.csv'] * 1 + [trips / 'TripA07.csv', trips / 'TripB30.csv']
     many = tmp_path / 'many'
     many.mkdir()
-    for k in range(8):  # 8 drives, one worker: Ctrl-C after the first row
+    # 24 drives, one worker: Ctrl-C after the first row (each takes ~0.25 s on a quiet machine,
+    # 4 are in flight: with 8 the run was over before the signal landed, on a clean CI clone)
+    for k in range(N_CTRL_C):
         shutil.copy(ins[k % 3], many / f'T{k}.csv')
     shutil.copy(trips / 'Overview.csv', many / 'Overview.csv')
     out = tmp_path / 'out'
@@ -133,11 +136,11 @@ def test_ctrl_c_keeps_what_is_done(trips, tmp_path):
     so, se = proc.communicate(timeout=120)
     assert proc.returncode == 130, (so, se)
     n = len(_rows(out))
-    assert 1 <= n < 8 and 'interrupted' in se
+    assert 1 <= n < N_CTRL_C and 'interrupted' in se
     lines = [json.loads(x) for x in journal.read_text().splitlines()]
     assert all(r['status'] == 'ok' for r in lines)
     p = _bev('fleet', 'run', many, '--out', out, '--workers', '1')  # resume
-    assert f'{n} drive(s) already done' in p.stdout and len(_rows(out)) == 8
+    assert f'{n} drive(s) already done' in p.stdout and len(_rows(out)) == N_CTRL_C
 
 
 def test_killed_worker_drive_is_retried(trips, tmp_path):

@@ -49,7 +49,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from .arrival_types import (
+from .arrival_types import (  # noqa: I001
+    _WH,
     ArrivalConfig,
     ArrivalResult,
     calibration_from_fields,
@@ -76,8 +77,6 @@ __all__ = [
     'lowest_consumption_wh_per_m',
     'open_soc_window',
 ]
-
-_WH = 1.0 / 3600.0
 
 
 def _decayed_suffix(x: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:

@@ -71,6 +71,8 @@ soc_ekf:
     current_margin_a: 200.0
     # drive samples faster than this are ignored for the distance [m/s] (range 1.0 .. 200.0). Can be changed at run time.
     max_speed_mps: 70.0
+    # a stamp more than this after the last restarts the time base (of the filter: the estimate is kept; of the distance: the gap adds none) [s] (range 0.001 .. 1000000000.0). Can be changed at run time.
+    max_gap_s: 60.0
     # /diagnostics WARN when the NIS window mean exceeds this; -1 = what is above normal for the vehicle's EKF calibration (nis_window_warn: 3 with white noise, where a consistent filter reads about 1; far lower for a real pack whose correlated model error is in R) [1] (range -1.0 .. 1000.0). Can be changed at run time.
     diag_warn_nis: -1.0
     # /diagnostics ERROR when the NIS window mean exceeds this; -1 = the calibration's (nis_window_error: 10 with white noise) [1] (range -1.0 .. 1000.0). Can be changed at run time.

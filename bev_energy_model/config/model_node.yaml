@@ -23,6 +23,8 @@ energy_model:
     max_grade_rad: 0.35
     # a stamp this much earlier than the last resets the model [s] (range 0.0 .. 1000000.0). Can be changed at run time.
     time_jump_reset_s: 1.0
+    # a stamp more than this after the last restarts the time base: the gap is not integrated, SOC and totals are kept [s] (range 0.001 .. 1000000000.0). Can be changed at run time.
+    max_gap_s: 60.0
     # publish energy_totals every N accepted samples (range 1 .. 1000000). Can be changed at run time.
     totals_every_n: 1
     # online load calibration from the measured pack (pack/battery_state): apply = estimate it and run the chain with it (the open loop on model/open_loop/battery_state); estimate = publish model_calibration only, outputs open loop (when this node drives a simulated pack, as in bev run); off = none (one of: apply, estimate, off). Read-only after start.

@@ -217,7 +217,10 @@ def _cmd(argv):
 
     parser = argparse.ArgumentParser(prog='bev')
     cmd.register(parser.add_subparsers())
-    args = parser.parse_args(['forecast', *argv])
+    try:
+        args = parser.parse_args(['forecast', *argv])
+    except SystemExit as exc:  # an option argparse refused (commands/argtypes.py)
+        return exc.code
     return args.func(args)
 
 
@@ -278,7 +281,8 @@ def test_command_bag_equals_csv(short_trip, tmp_path, capsys):
 def test_command_errors(short_trip, capsys, argv, frag):
     assert _cmd([str(short_trip), *argv]) == 2
     err = capsys.readouterr().err
-    assert frag in err and 'Traceback' not in err and len(err.strip().splitlines()) == 1
+    errors = [ln for ln in err.splitlines() if 'error:' in ln]  # (argparse adds its usage)
+    assert len(errors) == 1 and frag in errors[0] and 'Traceback' not in err, err
 
 
 def test_command_bad_files(tmp_path, capsys):

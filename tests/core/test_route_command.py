@@ -27,7 +27,10 @@ def _cmd(argv):
 
     parser = argparse.ArgumentParser(prog='bev')
     cmd.register(parser.add_subparsers())
-    args = parser.parse_args(['route', *argv])
+    try:
+        args = parser.parse_args(['route', *argv])
+    except SystemExit as exc:  # a bad option value: argparse's error (commands/argtypes.py)
+        return exc.code
     return args.func(args)
 
 
@@ -106,4 +109,5 @@ def test_errors_are_one_line(trip_csv, tmp_path, capsys, argv, frag):
     argv = [x.format(trip=trip_csv, bad=bad, good=good) for x in argv]
     assert _cmd(argv) == 2
     err = capsys.readouterr().err
-    assert frag in err and 'Traceback' not in err and len(err.strip().splitlines()) == 1, err
+    errors = [ln for ln in err.splitlines() if 'error:' in ln]  # (argparse adds its usage)
+    assert len(errors) == 1 and frag in errors[0] and 'Traceback' not in err, err

@@ -149,29 +149,25 @@ def metadata_files(folder: Union[str, os.PathLike], info: Dict[str, Any]) -> Lis
     return out
 
 
-#: metadata.yaml larger than this, or with more YAML aliases, is refused (rosbag2 writes neither)
+#: metadata.yaml larger than this is refused before it is read (rosbag2 writes a few kB)
 METADATA_MAX_BYTES = 16 << 20
-METADATA_MAX_ALIASES = 100
 
 
 def read_metadata(folder: Union[str, os.PathLike]) -> Dict[str, Any]:
     """``metadata.yaml`` -> the rosbag2_bagfile_information mapping; BagError when unreadable,
-    larger than METADATA_MAX_BYTES or with more than METADATA_MAX_ALIASES aliases (an alias
+    not a regular file (a FIFO is never opened: it would block), larger than
+    METADATA_MAX_BYTES, or expanding to more than ``core.safe_yaml.MAX_NODES`` values (an alias
     bomb is refused before any object is built)."""
+    from bev_energy_model.core import safe_yaml
+    from bev_energy_model.core.files import read_input_bytes
+
     path = Path(folder) / 'metadata.yaml'
     try:
-        size = path.stat().st_size
-        if size > METADATA_MAX_BYTES:
-            raise BagError(
-                f"{path}: {size} bytes, more than a bag's metadata can be "
-                f'({METADATA_MAX_BYTES} bytes); refused'
-            )
-        text = path.read_text(encoding='utf-8')
-        aliases = sum(isinstance(e, yaml.AliasEvent) for e in yaml.parse(text, yaml.SafeLoader))
-        if aliases > METADATA_MAX_ALIASES:
-            raise BagError(f'{path}: {aliases} YAML aliases (an alias bomb?); refused')
-        data = yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        text = read_input_bytes(path, 'bag metadata file', METADATA_MAX_BYTES, BagError).decode(
+            'utf-8'
+        )
+        data, _ = safe_yaml.parse(text, yaml12=False)  # YAML 1.1, as rosbag2 writes it
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, safe_yaml.YamlError) as exc:
         raise BagError(f'{path}: unreadable metadata ({_one_line(exc)})') from None
     if not isinstance(data, dict) or not isinstance(data.get('rosbag2_bagfile_information'), dict):
         raise BagError(f'{path}: not a rosbag2 metadata file')

@@ -18,6 +18,8 @@ import sys
 import time
 from typing import Dict, List, Tuple
 
+from bev_energy_model.commands import argtypes
+
 STAGES = ('energy_model', 'soc_ekf')
 
 
@@ -42,12 +44,13 @@ def register(sub):
         )
         q.add_argument('--out', required=True, help='results folder (created; resumed)')
         g = q.add_mutually_exclusive_group()
-        g.add_argument('--workers', type=int, help='local cluster of N worker processes '
+        g.add_argument('--workers', type=argtypes.worker_count,
+                       help='local cluster of N worker processes '
                        '(default: one per core)')  # fmt: skip
         g.add_argument('--scheduler', metavar='tcp://HOST:PORT', help='a running Dask scheduler')
         q.add_argument(
             '--scheduler-timeout-s',
-            type=float,
+            type=argtypes.positive_seconds,
             default=10.0,
             help='give up on an unreachable --scheduler after this long (default 10 s)',
         )

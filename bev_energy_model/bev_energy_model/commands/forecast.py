@@ -23,6 +23,8 @@ import math
 from pathlib import Path
 import sys
 
+from bev_energy_model.commands import argtypes
+
 HELP = 'forecast the energy and end SOC of the rest of a logged drive at checkpoints'
 DEFAULT_VEHICLE = 'tum_i3_battery_identified'
 
@@ -54,7 +56,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         '--segment-m',
-        type=float,
+        type=argtypes.segment_m,
         default=500.0,
         metavar='M',
         help='segment length of the plan with --route plan [m] (default 500)',
@@ -74,14 +76,14 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         '--mass-kg',
-        type=float,
+        type=argtypes.mass_kg,
         default=None,
         help='vehicle test mass [kg] (default: the TUM test car, 1370 kg, with the default '
         "vehicle; else the preset's)",
     )
     p.add_argument(
         '--base-load-w',
-        type=float,
+        type=argtypes.aux_power_w,
         default=None,
         metavar='W',
         help='LV base load added to the HVAC power of a CSV trip and assumed ahead '
@@ -352,8 +354,6 @@ def _same(a, b) -> bool:
 
 
 def main(args) -> int:
-    if not (math.isfinite(args.segment_m) and args.segment_m >= 10.0):
-        return _err(f'--segment-m must be >= 10 m, got {args.segment_m}')
     try:
         fractions = parse_fractions(args.at)
     except ValueError as exc:

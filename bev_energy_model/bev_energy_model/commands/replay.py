@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 import sys
 
+from bev_energy_model.commands import argtypes
 from bev_energy_model.pipeline import registry
 
 
@@ -51,7 +52,7 @@ def register(sub):
     )
     p.add_argument(
         '--rate',
-        type=float,
+        type=argtypes.speed_factor,
         help='pace at X times the recorded time (default: as fast as the consumers keep up)',
     )
     p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
@@ -77,7 +78,12 @@ def register(sub):
         'latched on route_plan and its arrival estimates at 1 Hz of drive time; both recorded '
         '(in place of any recorded ones; several bags: the same plan for each)',
     )
-    p.add_argument('--timeout-s', type=float, default=3600.0, help='give up after this long')
+    p.add_argument(
+        '--timeout-s',
+        type=argtypes.positive_seconds,
+        default=3600.0,
+        help='give up after this long [s] (a stall ends the replay much earlier: see README)',
+    )
     p.set_defaults(func=main)
 
 
@@ -151,7 +157,7 @@ def main(args) -> int:
 def _replay_one(args, bag: str, out_path: str) -> int:
     """One input bag into the output bag ``out_path``; the exit code."""
     from bev_energy_model.bag.paths import OutputError, check_bag_output
-    from bev_energy_model.commands.run import format_summary
+    from bev_energy_model.commands.run import format_summary, report_end
     from bev_energy_model.errors import StartupError
     from bev_energy_model.pipeline.builders import ReplaySource, build_replay, replay_nodes
     from bev_energy_model.pipeline.overrides import (
@@ -230,7 +236,7 @@ def _replay_one(args, bag: str, out_path: str) -> int:
         ),
         timeout_s=args.timeout_s,
     )
-    if code:
+    if code and not s:
         return code
     out = Path(out_path)
     (out / 'summary.json').write_text(json.dumps(s, indent=2) + '\n')
@@ -242,13 +248,10 @@ def _replay_one(args, bag: str, out_path: str) -> int:
             f'{inp["played_s"]:.1f} of {inp["bag_s"]:.1f} s of the bag'
             + ('' if inp['complete'] else f' ({inp["reason"]})')
         )
-    if inp and not inp['complete']:
+    partial = bool(inp) and not inp['complete']
+    if partial:
         print(
             f'bev replay: error: the input bag was only partly played ({inp["reason"]})',
             file=sys.stderr,
         )
-        return 1
-    if not ok or s.get('bag_missing'):
-        print('bev replay: error: the replay did not finish completely', file=sys.stderr)
-        return 1
-    return 0
+    return report_end('bev replay', s, ok and not partial, code)

@@ -22,6 +22,8 @@ import math
 from pathlib import Path
 import sys
 
+from bev_energy_model.commands import argtypes
+
 HELP = 'route plans (CSV) from logged trips, their speed profile and the arrival estimate'
 
 
@@ -33,11 +35,13 @@ def register(subparsers) -> argparse.ArgumentParser:
         help='the plan of a logged drive: per segment length, elevations, mean speed, stops',
     )
     f.add_argument('trip', metavar='TRIP', help='TUM trip CSV, or a bag from bev import-tum')
-    f.add_argument('--segment-m', type=float, default=500.0, help='segment length [m] (500)')
+    f.add_argument(
+        '--segment-m', type=argtypes.segment_m, default=500.0, help='segment length [m] (500)'
+    )
     f.add_argument('--out', required=True, metavar='ROUTE.csv', help='plan CSV to write')
     f.add_argument(
         '--from-fraction',
-        type=float,
+        type=argtypes.start_fraction,
         default=0.0,
         metavar='F',
         help='plan only the part of the drive after this fraction of its distance (0)',
@@ -45,12 +49,16 @@ def register(subparsers) -> argparse.ArgumentParser:
     f.set_defaults(func=_from_trip)
     s = sub.add_parser('show', help="a plan's summary, and with --soc the arrival estimate")
     s.add_argument('route', metavar='ROUTE.csv')
-    s.add_argument('--soc', type=float, default=None, help='SOC now (0..1): estimate arrival')
+    s.add_argument(
+        '--soc', type=argtypes.fraction, default=None, help='SOC now (0..1): estimate arrival'
+    )
     s.add_argument('--vehicle', default='bmw_i3_2014', help='vehicle preset (bmw_i3_2014)')
-    s.add_argument('--mass-kg', type=float, default=None, help="vehicle mass [kg] (preset's)")
+    s.add_argument(
+        '--mass-kg', type=argtypes.mass_kg, default=None, help="vehicle mass [kg] (preset's)"
+    )
     s.add_argument(
         '--aux-w',
-        type=float,
+        type=argtypes.aux_power_w,
         default=None,
         help="aux draw ahead [W] when the plan says 'as now' (default: the preset's aux)",
     )
@@ -59,7 +67,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     r = sub.add_parser('profile', help='the synthetic speed profile of a plan as a cycle CSV')
     r.add_argument('route', metavar='ROUTE.csv')
     r.add_argument('--out', required=True, metavar='CYCLE.csv')
-    r.add_argument('--initial-speed-mps', type=float, default=0.0, help='entry speed (0)')
+    r.add_argument(
+        '--initial-speed-mps', type=argtypes.speed_mps, default=0.0, help='entry speed (0)'
+    )
     r.set_defaults(func=_profile)
     p.set_defaults(func=lambda a: _no_sub(p))
     return p
@@ -80,10 +90,6 @@ def _from_trip(args) -> int:
     from bev_energy_model.core.forecast import checkpoint_indices
     from bev_energy_model.core.route import PlanError, plan_from_trace, write_plan_csv
 
-    if not (math.isfinite(args.segment_m) and args.segment_m >= 10.0):
-        return _err(f'--segment-m must be >= 10 m, got {args.segment_m}')
-    if not (math.isfinite(args.from_fraction) and 0.0 <= args.from_fraction < 1.0):
-        return _err(f'--from-fraction must be in [0, 1), got {args.from_fraction}')
     try:
         trip = load_trip(args.trip)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -161,8 +167,6 @@ def _show(args) -> int:
         'aux': 'as now' if plan.aux_power_w is None else plan.aux_power_w,
     }
     if args.soc is not None:
-        if not (math.isfinite(args.soc) and 0.0 <= args.soc <= 1.0):
-            return _err(f'--soc must be in [0, 1], got {args.soc}')
         try:
             info['arrival'] = _estimate(args, plan)
         except PlanError as exc:
@@ -204,8 +208,6 @@ def _estimate(args, plan):
     except PresetError as exc:
         raise ValueError(str(exc)) from None
     if args.mass_kg is not None:
-        if not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
-            raise ValueError(f'--mass-kg must be > 0, got {args.mass_kg}')
         veh = replace(veh, mass_kg=float(args.mass_kg))
     aux = veh.aux_power_w if args.aux_w is None else float(args.aux_w)
     if not (math.isfinite(aux) and aux >= 0):

@@ -79,14 +79,18 @@ Input rules (counted by reason in ``counters``, logged (throttled), reported in 
   A measurement stamp more than 1 s before the previous measurement's (sim time jumped back, a
   bag looped) restarts the time base (that step has dt = 0; the estimate is kept: the pack did
   not change) and says so (a warning, ``time_base_restarts`` in /diagnostics); so does a model
-  sample more than 1 s back while the measurements have stopped.  A gap (missing samples) is
-  one prediction over the whole interval with the current of the sample that ends it; beyond
-  ``measurement_timeout_s`` the model current fills the gap (the model samples inside it,
-  in stamp order).
+  sample more than 1 s back while the measurements have stopped, and a filter step more than
+  ``max_gap_s`` (default 60 s, core.inputs.MAX_GAP_S) after the last one, whichever input it
+  takes (a gap that must not be one prediction: a stamp jumping forward 10^6 s would drain the
+  SOC; checked in core.chain.EkfStage._run, on the steps core/input_order.py returns).  A
+  shorter gap (missing samples) is one prediction over the whole interval with the current of
+  the sample that ends it; beyond ``measurement_timeout_s`` the model current fills the gap
+  (the model samples inside it, in stamp order).
   A rejected measurement publishes no soc_estimate.
   drive_sample: ``drive_sample_invalid`` (non-finite, negative or above max_speed_mps speed) and
   ``drive_sample_stamp_not_increasing`` are ignored for the distance; a stamp more than 1 s
-  back restarts the distance history.
+  back or more than ``max_gap_s`` ahead restarts the distance history (the gap adds no
+  distance; ``distance_restarts`` in /diagnostics).
 
 Diagnostics (/diagnostics, see nodes/diagnostics.py): rates of pack/battery_state in and
 soc_estimate out, rejections by reason, ``nis_window_mean`` (WARN above diag_warn_nis, ERROR
@@ -268,6 +272,7 @@ class EkfNode(Node):
     energy_wh = property(lambda self: self.stage.energy_wh)
     distance_m = property(lambda self: self.stage.distance_m)
     time_resets = property(lambda self: self.stage.time_resets)
+    distance_restarts = property(lambda self: self.stage.distance_restarts)
     events = property(lambda self: self.stage.events)
     last_event = property(lambda self: self.stage.last_event)
     ranges_published = property(lambda self: self.stage.ranges_published)
@@ -282,6 +287,7 @@ class EkfNode(Node):
         values = {
             'steps': self.steps,
             'time_base_restarts': self.time_resets,
+            'distance_restarts': self.distance_restarts,
             'model_current_steps': self.order.fallback_steps,
             'calibration': self.calibration,
             'state_file': str(self.state_path) if self.state_path else '',

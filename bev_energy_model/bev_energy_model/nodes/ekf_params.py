@@ -18,10 +18,12 @@ from __future__ import annotations
 from typing import Any, Dict, Optional, Tuple
 
 from bev_energy_model.core.ekf import EkfConfig, config_for_vehicle
+from bev_energy_model.core.inputs import DEFAULT_LIMITS
 from bev_energy_model.core.range_estimator import RangeConfig
 from bev_energy_model.nodes.common import (
     START_PARAMS,
     Param,
+    max_gap_param,
     qos_depth_param,
     soc0_param,
     vehicle_param,
@@ -345,11 +347,15 @@ PARAMS = [
     ),
     Param(
         'max_speed_mps',
-        70.0,
+        DEFAULT_LIMITS.max_speed_mps,
         'drive samples faster than this are ignored for the distance',
         'm/s',
         lo=1.0,
         hi=200.0,
+    ),
+    max_gap_param(
+        'restarts the time base (of the filter: the estimate is kept; of the distance: the gap '
+        'adds none)'
     ),
     Param(
         'diag_warn_nis',

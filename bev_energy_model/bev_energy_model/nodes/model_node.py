@@ -37,22 +37,36 @@ Service
   ~/reset               std_srvs/Trigger           model back to soc0, totals to zero, estimator
                                                    to its prior
 
-Input rules (a rejected sample is counted by reason, logged (throttled) and not published):
-  non-finite speed / grade / aux power, negative speed, speed above max_speed_mps,
-  |grade| above max_grade_rad, aux power < 0, an implied acceleration above max_accel_mps2,
-  a duplicate or slightly earlier stamp.  A stamp more than time_jump_reset_s earlier than the
-  last one (a bag looped, sim time restarted) resets the model cleanly and says so (a warning
-  in the log, ``resets`` / ``last_reset`` in /diagnostics; the state after it has dt_s = 0).
-  A gap (missing samples) is one step over the whole interval: the energy is integrated over it
-  with the mean speed of its two ends (exact for constant speed or constant acceleration), the
-  acceleration check uses the whole interval.
+Input rules (a rejected sample is counted by reason, logged (throttled) and not published): the
+rules of ``core/inputs.py``, the same the cycle loader and ``simulate`` apply, with this node's
+``max_speed_mps`` / ``max_grade_rad`` / ``max_accel_mps2`` (defaults: core.inputs.DEFAULT_LIMITS):
+non-finite speed / grade / aux power, negative speed, speed above max_speed_mps, |grade| above
+max_grade_rad, aux power < 0 or above 100 kW, an implied acceleration above max_accel_mps2, a
+duplicate or slightly earlier stamp, a step shorter than 1 us.
+
+Time base: a stamp more than ``time_jump_reset_s`` earlier than the last one (a bag looped, sim
+time restarted) resets the model cleanly (SOC back to soc0, totals to zero) and says so (a
+warning in the log, ``resets`` / ``last_reset`` in /diagnostics; the state after it has dt_s =
+0).  A stamp more than ``max_gap_s`` (default 60 s, core.inputs.MAX_GAP_S) after the last one is
+a time-base restart too: the gap is not integrated (nobody knows what the vehicle did in it: a
+stamp jumping forward 10^6 s must not add 10,000 km), the state (SOC, totals) is kept, the
+sample after it is a start row (dt_s = 0, which the pack simulator follows), and the node says
+so (a warning, ``time_base_restarts`` / ``last_time_base_restart`` in /diagnostics; the totals'
+``duration_s`` leaves the gap out).  A shorter gap (missing samples) is one step over the whole
+interval: the energy is integrated over it with the mean speed of its two ends (exact for
+constant speed or constant acceleration), the acceleration check uses the whole interval.
+
+Counts (read by the in-process pipeline's summary): ``received`` = ``accepted`` + ``rejected``
+(by reason in ``counters``) + ``failed`` (a callback exception); ``resets`` with the totals of
+each finished segment in ``segments`` (why it ended, distance, battery energy, duration).
 
 Diagnostics (/diagnostics, see nodes/diagnostics.py): rates of drive_sample in and
-powertrain_state out, rejections by reason (the names above: non_finite, negative_speed,
-speed_too_high, grade_too_large, negative_aux_power, accel_too_large, stamp_not_increasing),
-``limits_last_period`` (the PowertrainState LIMIT_* bits seen since the last report, by their
-core names: bev_energy_model.core.model.LIMITS),
-``resets``, ``last_reset``, ``soc``; with the calibration: ``calibration_windows``, the factors
+powertrain_state out, rejections by reason (core.inputs.REASONS: non_finite, negative_speed,
+speed_too_high, grade_too_large, negative_aux_power, aux_power_too_high, accel_too_large,
+stamp_not_increasing, dt_too_small; and non_finite_output), ``limits_last_period`` (the
+PowertrainState LIMIT_* bits seen since the last report, by their core names:
+bev_energy_model.core.model.LIMITS), ``resets``, ``last_reset``, ``time_base_restarts``,
+``last_time_base_restart``, ``soc``; with the calibration: ``calibration_windows``, the factors
 and the unlogged draw now, measurements ``matched`` / ``unmatched`` to samples,
 ``measurement_out_of_order`` (dropped), ``measurement_late`` (after its samples went on without
 it), ``calibration_behind`` (samples that may have used an older estimate: the measurements lag
@@ -69,6 +83,7 @@ from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
 from bev_energy_model.core.chain import CALIBRATION_MODES, ModelStage
+from bev_energy_model.core.inputs import DEFAULT_LIMITS
 from bev_energy_model.core.model import limit_names
 from bev_energy_model.core.vehicle import PresetError
 from bev_energy_model.nodes.common import (
@@ -81,6 +96,7 @@ from bev_energy_model.nodes.common import (
     data_qos,
     float_fields,
     guarded,
+    max_gap_param,
     qos_depth_param,
     run_node,
     soc0_param,
@@ -100,19 +116,32 @@ PARAMS = [
     ),
     soc0_param('model SOC'),
     *vehicle_override_params('the model'),
-    Param('max_speed_mps', 70.0, 'samples faster than this are rejected', 'm/s', lo=1.0, hi=200.0),
+    Param(
+        'max_speed_mps',
+        DEFAULT_LIMITS.max_speed_mps,
+        'samples faster than this are rejected',
+        'm/s',
+        lo=1.0,
+        hi=200.0,
+    ),
     Param(
         'max_accel_mps2',
-        15.0,
+        DEFAULT_LIMITS.max_accel_mps2,
         'samples implying a larger |acceleration| are rejected',
         'm/s^2',
         lo=0.5,
         hi=100.0,
     ),
     Param(
-        'max_grade_rad', 0.35, 'samples with a larger |grade| are rejected', 'rad', lo=0.0, hi=1.0
+        'max_grade_rad',
+        DEFAULT_LIMITS.max_grade_rad,
+        'samples with a larger |grade| are rejected',
+        'rad',
+        lo=0.0,
+        hi=1.0,
     ),
     time_jump_reset_param('resets the model'),
+    max_gap_param('restarts the time base: the gap is not integrated, SOC and totals are kept'),
     Param('totals_every_n', 1, 'publish energy_totals every N accepted samples', lo=1, hi=1000000),
     Param(
         'calibration',
@@ -237,20 +266,34 @@ class ModelNode(Node):
     accepted = property(lambda self: self.stage.accepted)
     resets = property(lambda self: self.stage.resets)
     last_reset = property(lambda self: self.stage.last_reset)
+    time_base_restarts = property(lambda self: self.stage.time_base_restarts)
+    last_time_base_restart = property(lambda self: self.stage.last_time_base_restart)
+    segments = property(lambda self: self.stage.segments)
+
+    def segment_totals(self) -> Optional[dict]:
+        """Totals of the running segment (core.chain.ModelStage.segment_totals)."""
+        return self.stage.segment_totals()
 
     @property
     def rejected(self) -> int:
-        """Drive samples rejected by the input rules (a callback exception is not counted: the
-        sample is then lost, which the pipeline's summary shows as such; nor are measurements
-        dropped by the calibration's rules)."""
+        """Drive samples rejected by the input rules (a callback exception is not counted: see
+        ``failed``; nor are measurements dropped by the calibration's rules)."""
         return sum(
             v
             for k, v in self.counters.items()
             if k != 'callback_exception' and not k.startswith('measurement_')
         )
 
+    @property
+    def failed(self) -> int:
+        """Drive samples whose callback raised (neither accepted nor rejected; a bug, logged):
+        ``received == accepted + rejected + failed``."""
+        return self.received - self.accepted - self.rejected
+
     # -- parameters / reset ---------------------------------------------------------------------
     def _param_changed(self, name, value):
+        if name in ('max_speed_mps', 'max_grade_rad', 'max_accel_mps2'):
+            self.stage.update_limits()
         if name == 'vehicle':
             self.stage.set_vehicle(value)
 
@@ -275,6 +318,8 @@ class ModelNode(Node):
             'accepted': self.accepted,
             'resets': self.resets,
             'last_reset': self.last_reset or 'none',
+            'time_base_restarts': self.time_base_restarts,
+            'last_time_base_restart': self.last_time_base_restart or 'none',
             'soc': self.model.soc,
             'calibration': self.mode,
         }

@@ -13,9 +13,12 @@ What a node does around it comes in through hooks: ``before_step(t, temperature_
 (False: drop the step: a state file that already holds it), ``on_estimate(t, tag, out,
 current_a, voltage_v)`` (each filter step, core.ekf.EkfOutput), ``on_range(tag,
 range_output)``, ``count(reason)`` (counted, not logged), ``after_step(t)`` (periodic state
-saves), ``on_restart(kind)`` (a time-base restart, kind 'measurement' or 'fallback'),
-``note(level, text)`` (a log line) and ``calibration_expected() -> bool`` (a calibration source
-exists: the range waits for it).  ``values``: the node's parameter values (ekf_node's names).
+saves), ``on_restart(kind)`` (a time-base restart, kind 'measurement' or 'fallback': a stamp
+back, or a filter step more than ``max_gap_s`` after the last one), ``note(level, text)`` (a log
+line) and ``calibration_expected() -> bool`` (a calibration source exists: the range waits for
+it).  ``values``: the node's parameter values (ekf_node's names).  ``distance_restarts``: drive
+samples that restarted the distance integral (a stamp more than 1 s back or more than
+``max_gap_s`` ahead: the gap adds no distance).
 """
 
 from __future__ import annotations
@@ -100,6 +103,7 @@ class EkfStage:
         self.ranges_published = 0
         self.calibrations_received = 0
         self.time_resets = 0
+        self.distance_restarts = 0
         self.events = {k: 0 for k in EVENT_KEYS.values()}
         self.last_event: Optional[tuple] = None  # (stamp, kind)
         self.clear()
@@ -141,22 +145,29 @@ class EkfStage:
             dt = t - self._drive_t
             if dt <= 0:
                 if dt < -1.0:  # the source restarted its time: restart the integral
-                    self._drive_t = t
-                    self._drive_v = v
-                    self._hist_t.clear()
-                    self._hist_d.clear()
-                    self._hist_t.append(t)
-                    self._hist_d.append(self.distance_m)
-                    return
+                    return self._restart_distance(t, v)
                 return self.reject(
                     'drive_sample_stamp_not_increasing',
                     f'drive sample ignored: stamp {t:.9f} after {self._drive_t:.9f}',
                 )
+            if dt > self.values['max_gap_s']:  # a gap that adds no distance
+                return self._restart_distance(t, v)
             self.distance_m += 0.5 * (v + self._drive_v) * dt
         self._drive_t, self._drive_v = t, v
         self._hist_t.append(t)
         self._hist_d.append(self.distance_m)
         self._flush_ranges()
+
+    def _restart_distance(self, t: float, v: float) -> None:
+        """Restart the distance integral at (t, v): the time base of the drive samples jumped
+        (back, or forward by more than max_gap_s); the distance so far is kept."""
+        self.distance_restarts += 1
+        self._drive_t = t
+        self._drive_v = v
+        self._hist_t.clear()
+        self._hist_d.clear()
+        self._hist_t.append(t)
+        self._hist_d.append(self.distance_m)
 
     def _distance_at(self, t: float) -> Optional[float]:
         """Distance at stamp t, interpolated between the drive samples around it; None while
@@ -328,9 +339,18 @@ class EkfStage:
         self._run(self.order.poll(now))
 
     def _run(self, steps) -> None:
+        max_gap = self.values['max_gap_s']
         for st in steps:
-            if st.restart:
-                if st.kind == input_order.FALLBACK:
+            gap = None if (self._t is None or st.restart) else st.t - self._t
+            forward = gap is not None and gap > max_gap
+            if st.restart or forward:
+                if forward:  # not one prediction over the gap (issue 18 item 7)
+                    self.note(
+                        'warn',
+                        f'stamp gap of {gap:.6g} s > max_gap_s {max_gap:g} s ({st.kind}): '
+                        'restarting the time base (estimate kept)',
+                    )
+                elif st.kind == input_order.FALLBACK:
                     self.note(
                         'warn',
                         'model time jumped back while no measurement arrives: restarting the '
@@ -339,7 +359,7 @@ class EkfStage:
                 self._flush_ranges(final=True)
                 self.time_resets += 1
                 self.on_restart(st.kind)
-            dt = 0.0 if (self._t is None or st.restart) else st.t - self._t
+            dt = 0.0 if (gap is None or forward) else gap
             if st.kind == input_order.MEASUREMENT:
                 current, voltage, tag, temp = st.item
                 self._step(st.t, dt, current, voltage, True, tag, temp)

@@ -379,3 +379,18 @@ def test_berlin_time_without_a_tz_database_matches_zoneinfo(monkeypatch):
     monkeypatch.setitem(sys.modules, 'zoneinfo', None)  # import zoneinfo -> ImportError
     got = [berlin_epoch(t) for t in times]
     assert [g[0] for g in got] == ref and {g[1] for g in got} == {'UTC+1 (CET)', 'UTC+2 (CEST)'}
+
+
+@pytest.mark.parametrize('cell', ['1_0', '\u0661\u0660', '0x1A', '1,5,0'])
+def test_a_cell_that_is_not_a_plain_number_is_refused_by_line(tmp_path, trip_lines, cell):
+    """'1_0' (Python's float() reads 10), Arabic-Indic digits (float() reads them too), hex:
+    not numbers a logger writes - refused with file:line and the column, never read as one."""
+    from bev_energy_model.core.tum import load_tum_trip
+
+    lines = list(trip_lines)
+    parts = lines[5].split(';')
+    parts[1] = cell  # the speed cell of the 5th data row
+    lines[5] = ';'.join(parts)
+    p = _write(tmp_path, lines, encoding='utf-8')
+    with pytest.raises(ValueError, match=r'TripA01\.csv:6: column .*cannot parse'):
+        load_tum_trip(p)

@@ -13,6 +13,8 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .inputs import parse_number
+
 _ENCODING = 'iso-8859-1'  # as shipped; UTF-8 (with or without BOM) and UTF-16 are read too
 
 # canonical key -> (the header of the data set, {unit: factor to that header's unit}).  A file's
@@ -114,7 +116,7 @@ def _match_columns(path, header: List[str]) -> Tuple[Dict[str, int], Dict[str, f
     return index, factor, desc
 
 
-_DECIMAL_COMMA = re.compile(r'^[+-]?\d+,\d+$')
+_DECIMAL_COMMA = re.compile(r'^[+-]?[0-9]+,[0-9]+$', re.ASCII)
 
 
 def _parse_float(cell: str) -> float:
@@ -124,12 +126,12 @@ def _parse_float(cell: str) -> float:
     cell = cell.strip()
     if cell == '':
         return float('nan')
-    try:
-        return float(cell)
-    except ValueError:
-        if _DECIMAL_COMMA.match(cell):
-            return float(cell.replace(',', '.'))
-        raise
+    x = parse_number(cell)  # plain ASCII numbers only: not '1_0', not non-ASCII digits
+    if x is not None:
+        return x
+    if _DECIMAL_COMMA.match(cell):
+        return float(cell.replace(',', '.'))
+    raise ValueError(cell)
 
 
 def _read_table(path: Path):

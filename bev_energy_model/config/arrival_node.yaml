@@ -27,6 +27,8 @@ arrival:
     route_file: ''
     # a stamp this much earlier than the last restarts the distance driven (and an origin-at-stamp plan with it) [s] (range 0.0 .. 1000000.0). Can be changed at run time.
     time_jump_reset_s: 1.0
+    # a stamp more than this after the last drive sample restarts the distance integral there (the gap adds no distance; the distance driven so far is kept) [s] (range 0.001 .. 1000000000.0). Can be changed at run time.
+    max_gap_s: 60.0
     # queue depth of the data topics (range 1 .. 1000000). Read-only after start.
     qos_depth: 1000
     # period of the /diagnostics report (also sent at once when the level changes) [s] (range 0.1 .. 60.0). Read-only after start.

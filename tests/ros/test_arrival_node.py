@@ -207,3 +207,26 @@ def test_bad_inputs_are_counted_and_survived(rig):
     assert node.time_resets == 1 and node.distance_m < 25.0
     assert node.counters.get('callback_exception', 0) == 0
     assert all(math.isfinite(m.energy_to_go_wh) for m in r.out)
+
+
+def test_a_forward_stamp_jump_adds_no_progress(rig):
+    """A drive_sample stamp 10^6 s ahead (a paused log, a clock jump): beyond max_gap_s it
+    restarts the distance integral - counted, warned - instead of adding 15,000 km of progress
+    (at 15 m/s over the gap); the distance driven so far is kept."""
+    r = _Rig(rig)
+    r.plan_pub.publish(_plan_msg(30000.0))
+    node = r.start()
+    assert rig.spin(lambda: node.plans_received == 1)
+    t, v = _drive(300)
+    r.feed(t, v)
+    before = node.distance_m
+    t2 = t[-1] + 1e6 + np.arange(100) * 0.1
+    r.feed(t2, np.full(t2.size, 15.0))
+    assert node.gap_restarts == 1 and node.time_resets == 0
+    # after the gap: 99 steps of 0.1 s at 15 m/s, nothing across it
+    assert node.distance_m == pytest.approx(before + 99 * 0.1 * 15.0, abs=1e-6)
+    assert rig.spin(lambda: r.out and stamp_to_s(r.out[-1].header.stamp) > t[-1] + 1e6)
+    assert r.out[-1].progress_m < 30000.0 and r.out[-1].status == r.out[-1].STATUS_OK
+    assert rig.spin(
+        lambda: 'arrival' in rig.diag and rig.last_diag('arrival')[2].get('gap_restarts') == '1'
+    )

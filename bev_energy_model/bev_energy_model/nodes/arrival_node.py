@@ -171,6 +171,7 @@ class ArrivalNode(Node):
         self.plans_received = 0
         self.plans_rejected = 0
         self.time_resets = 0
+        self.gap_restarts = 0  # forward stamp jumps beyond max_gap_s
         self.update_ms = 0.0
         self.last: Optional[ArrivalEstimate] = None
         self._plan_state = ArrivalEstimate.STATUS_NO_PLAN
@@ -225,6 +226,7 @@ class ArrivalNode(Node):
             'update_ms': self.update_ms,
             'chain_runs': self.est.chain_runs,
             'time_base_restarts': self.time_resets,
+            'gap_restarts': self.gap_restarts,
         }
         if self.est.plan is not None:
             values['plan_length_m'] = self.est.plan.length_m
@@ -290,6 +292,9 @@ class ArrivalNode(Node):
                         'drive_sample_stamp_not_increasing',
                         f'drive sample ignored: stamp {t:.9f} after {self._drive_t:.9f}',
                     )
+            elif dt > self.params['max_gap_s']:
+                self._gap_restart(t, dt)
+                dt = 0.0
             else:
                 self.distance_m += 0.5 * (v + self.speed_mps) * dt
         if self._drive_t0 is None:
@@ -312,6 +317,18 @@ class ArrivalNode(Node):
         if self._soc is None and self._due(t):  # no SOC yet: the status, once per period
             self._t_pub = t
             self._emit(msg.header, self.distance_m, None, 0.0)
+
+    def _gap_restart(self, t: float, gap: float):
+        """A forward stamp jump beyond max_gap_s: the integral restarts at t (the gap adds no
+        distance), the distance driven and the plan's progress are kept."""
+        self.gap_restarts += 1
+        self.get_logger().warn(
+            f'drive sample stamp jumped forward by {gap:.6g} s > max_gap_s '
+            f'{self.params["max_gap_s"]:g} s: no distance added across the gap'
+        )
+        self._hist_t.clear()
+        self._hist_d.clear()
+        self.diag.poke()
 
     def _time_reset(self, t: float):
         self.time_resets += 1

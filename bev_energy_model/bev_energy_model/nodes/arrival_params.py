@@ -6,6 +6,7 @@ from __future__ import annotations
 from bev_energy_model.core.forecast import ForecastConfig
 from bev_energy_model.nodes.common import (
     Param,
+    max_gap_param,
     qos_depth_param,
     time_jump_reset_param,
     vehicle_param,
@@ -78,5 +79,9 @@ PARAMS = [
         read_only=True,
     ),
     time_jump_reset_param('restarts the distance driven (and an origin-at-stamp plan with it)'),
+    max_gap_param(
+        'drive sample restarts the distance integral there (the gap adds no distance; the '
+        'distance driven so far is kept)'
+    ),
     qos_depth_param(),
 ] + DIAG_PARAMS

@@ -17,7 +17,7 @@ the nodes up until Ctrl-C.  A chain node that exits before the end of the drive 
 down as well (the recorder still finishes its bag), instead of leaving the player stalled.
 
 Ctrl-C (SIGINT, once or several times) or SIGTERM: every node finishes cleanly and exits 0; the
-recorder finishes the bag (nodes/common.ShutdownSignals).
+recorder finishes the bag (nodes/process.ShutdownSignals).
 
 Log time of the bag (``log_time``): ``header`` (the drive's own time) by default with
 ``max_speed:=true``, where the reception times would squeeze the drive into the seconds it took to

@@ -189,7 +189,7 @@ def test_a_burst_of_signals_until_the_process_is_gone(tmp_path):
 SLOW_CLOSE = textwrap.dedent(
     """
     import os, sys, time
-    from bev_energy_model.nodes.common import run_node
+    from bev_energy_model.nodes.process import (run_node)
     from bev_energy_model.nodes.recorder_node import RecorderNode
 
     FLAG = sys.argv[1]

@@ -1,6 +1,6 @@
 """A Ctrl-C while a node executable is still starting (importing its modules; ros2 launch
 interrupted at once): no KeyboardInterrupt traceback from the middle of an import, exit 0,
-and the log says the node was not started (nodes/__init__.py, common.run_node)."""
+and the log says the node was not started (nodes/__init__.py, process.run_node)."""
 
 from pathlib import Path
 import signal

@@ -1,4 +1,4 @@
-"""start_when_matched (common.run_node): a stage in its own process takes no input before its
+"""start_when_matched (process.run_node): a stage in its own process takes no input before its
 outputs are matched, so what it would have published to a later stage that is not matched yet
 is not lost (measured under ros2 launch: 21 samples without an estimate, ~100 missing from the
 bag, a flow control stalled on lost acknowledgements)."""

@@ -1,10 +1,11 @@
 """The rclpy nodes of bev-energy: thin wrappers around ``bev_energy_model.core``
-(``nodes/common.py`` holds their shared plumbing: parameters, QoS, the process life cycle).
+(``nodes/common.py`` holds their shared plumbing: parameters, QoS; ``nodes/process.py`` the
+process life cycle).
 
 When a node executable (``ros2 run bev_energy_model model_node``, a launch file) is still
 importing its modules, a Ctrl-C would raise KeyboardInterrupt in the middle of an import (a
 traceback, exit 1).  For those executables only, SIGINT and SIGTERM are noted here from the
-first import on, and ``common.run_node`` then ends the process cleanly without starting the
+first import on, and ``process.run_node`` then ends the process cleanly without starting the
 node.  (Other importers - tests, ``bev``, the in-process pipeline - keep their handlers.)
 """
 

@@ -78,10 +78,10 @@ from bev_energy_model.nodes.common import (
     data_qos,
     guarded,
     latched_qos,
-    run_node,
     stamp_to_s,
 )
 from bev_energy_model.nodes.diagnostics import WARN, NodeDiagnostics
+from bev_energy_model.nodes.process import run_node
 from bev_energy_model.nodes.route_msgs import plan_from_msg, plan_to_msg
 from bev_msgs.msg import (
     ArrivalEstimate,

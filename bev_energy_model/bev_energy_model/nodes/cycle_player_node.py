@@ -48,10 +48,10 @@ from bev_energy_model.nodes.common import (
     guarded,
     latched_qos,
     qos_depth_param,
-    run_node,
     s_to_stamp,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, WARN, NodeDiagnostics
+from bev_energy_model.nodes.process import run_node
 from bev_msgs.msg import CycleStatus, DriveSample, PackTruth, PowertrainState, SocEstimate
 
 FLOW_TYPES = {

@@ -135,11 +135,11 @@ from bev_energy_model.nodes.common import (
     battery_state,
     data_qos,
     guarded,
-    run_node,
     stamp_to_s,
 )
 from bev_energy_model.nodes.diagnostics import ERROR, WARN, NodeDiagnostics
 from bev_energy_model.nodes.ekf_params import PARAMS, filter_config, nis_thresholds, range_config
+from bev_energy_model.nodes.process import run_node
 from bev_msgs.msg import (
     DriveSample,
     ModelCalibration,
@@ -419,7 +419,7 @@ class EkfNode(Node):
         self.save_state_file()
 
     def close(self) -> None:
-        """Shutdown (nodes.common.run_node): save the state."""
+        """Shutdown (nodes.process.run_node): save the state."""
         self.save_state_file()
 
     def summary_items(self) -> dict:

@@ -379,5 +379,5 @@ PARAMS = [
         validate=lambda v: None if v == NOT_SET or v >= 0 else 'diag_error_nis must be -1 or >= 0',
     ),
 ] + DIAG_PARAMS
-# appended after the shared ones: the process start in separate processes (common.run_node)
+# appended after the shared ones: the process start in separate processes (process.run_node)
 PARAMS += START_PARAMS

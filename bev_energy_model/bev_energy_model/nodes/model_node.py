@@ -98,13 +98,13 @@ from bev_energy_model.nodes.common import (
     guarded,
     max_gap_param,
     qos_depth_param,
-    run_node,
     soc0_param,
     stamp_to_s,
     time_jump_reset_param,
     vehicle_param,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, NodeDiagnostics
+from bev_energy_model.nodes.process import run_node
 from bev_energy_model.nodes.vehicle_overrides import vehicle_override_params
 from bev_msgs.msg import DriveSample, EnergyTotals, ModelCalibration, PowertrainState
 
@@ -200,7 +200,7 @@ PARAMS = [
     ),
     qos_depth_param(),
 ] + DIAG_PARAMS
-# appended after the shared ones: the process start in separate processes (common.run_node)
+# appended after the shared ones: the process start in separate processes (process.run_node)
 PARAMS += START_PARAMS
 
 

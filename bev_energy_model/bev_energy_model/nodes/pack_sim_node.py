@@ -54,13 +54,13 @@ from bev_energy_model.nodes.common import (
     guarded,
     max_gap_param,
     qos_depth_param,
-    run_node,
     soc0_param,
     stamp_to_s,
     time_jump_reset_param,
     vehicle_param,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, NodeDiagnostics
+from bev_energy_model.nodes.process import run_node
 from bev_msgs.msg import PackTruth, PowertrainState
 
 PARAMS = [
@@ -155,7 +155,7 @@ PARAMS = [
     time_jump_reset_param('restarts the time base (the truth state is kept)'),
     max_gap_param('restarts the time base (the truth state is kept; the gap is not integrated)'),
 ] + DIAG_PARAMS
-# appended after the shared ones: the process start in separate processes (common.run_node)
+# appended after the shared ones: the process start in separate processes (process.run_node)
 PARAMS += START_PARAMS
 
 

@@ -24,7 +24,7 @@ log time written).  The choice is stored in the bag (metadata ``custom_data``
 
 Safety: every finished chunk goes to the OS at once, the open chunk is closed every
 ``flush_interval_s`` (when anything is pending), and shutdown (SIGINT or SIGTERM, any number of
-them, see nodes/common.ShutdownSignals; context shutdown; ``close()``; ``destroy_node()``) takes
+them, see nodes/process.ShutdownSignals; context shutdown; ``close()``; ``destroy_node()``) takes
 what is still queued, finishes the file and writes metadata.yaml.  A SIGKILL loses at most the
 messages of the last ``flush_interval_s`` / the unfinished chunk; ``bev bag repair`` recovers the
 rest.  A failed write (disk full, quota, I/O error) stops the recording at once: the bag is
@@ -62,12 +62,10 @@ from bev_energy_model.nodes.common import (
     ParamSet,
     StartupError,
     guarded,
-    log_error,
-    log_info,
     qos_depth_param,
-    run_node,
 )
 from bev_energy_model.nodes.diagnostics import DIAG_PARAMS, ERROR, WARN, NodeDiagnostics
+from bev_energy_model.nodes.process import log_error, log_info, run_node
 
 
 def _check_regex(value: str) -> Optional[str]:

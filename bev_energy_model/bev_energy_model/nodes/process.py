@@ -1,0 +1,367 @@
+"""The life cycle of a node process: SIGINT / SIGTERM however many arrive
+(:class:`ShutdownSignals`), ``start_when_matched``, the standard ``main()`` (:func:`run_node`:
+spin, flush, close, destroy, in that order) and logging that works while the context goes away
+(:func:`log_info` / :func:`log_warn` / :func:`log_error`)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable, Dict, List, Optional
+
+import rclpy
+
+from bev_energy_model.errors import StartupError
+from bev_energy_model.nodes.common import parse_topic_counts, unmatched_outputs
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_STOP_BYTE = 0  # written to the wake-up pipe by ShutdownSignals.uninstall (no signal is 0)
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f'signal {signum}'
+
+
+class ShutdownSignals:
+    """SIGINT / SIGTERM end a process cleanly, however many arrive and whenever they arrive.
+
+    rclpy's own handlers (``rclpy.init``'s default) shut every context down from a background
+    thread the moment a signal arrives, and SIGINT also raises KeyboardInterrupt wherever the
+    main thread happens to be.  Measured with the real tools: the executor, building its wait
+    set at that moment, dies with ``RCLError: failed to initialize wait set: the given context
+    is not valid`` (the SIGTERM race); the shutdown messages find the rosout publisher's context
+    invalid; and a second SIGINT (Ctrl-C twice; ``timeout -s INT``, which launch forwards as a
+    second one) interrupts ``destroy_node`` or the recorder's ``writer.close()``: a traceback,
+    exit -2 and a bag without footer or metadata.yaml.
+
+    Here instead: ``install()`` (before ``rclpy.init(signal_handler_options=NO)``) sets Python
+    handlers that raise nothing, and the interpreter writes each signal's number to a pipe
+    (``signal.set_wakeup_fd``) that a small thread reads: it notes the signal, logs it (the first
+    one: shutting down; later ones: already shutting down, ignored) and triggers a guard
+    condition so that the executor's wait returns.  The main loop (``run_node``) sees
+    ``requested`` between two callbacks, the node finishes its work (``close()``) while the
+    context is valid, and the context is shut down last, by the process itself.
+    """
+
+    def __init__(self):
+        self.received: List[int] = []
+        self.reason: Optional[str] = None
+        self._by_signal = False
+        self._event = threading.Event()  # set with the reason
+        self._installed = False
+        self._old: Dict[int, Any] = {}
+        self._old_fd = -1
+        self._r = self._w = -1
+        self._thread: Optional[threading.Thread] = None
+        self._gc = None
+        self._logger = None
+        # a signal's log line and its entry in ``received`` go together: describe() (the main
+        # thread's last line) never sees the one without the other
+        self._lock = threading.Lock()
+
+    @property
+    def requested(self) -> bool:
+        return self.reason is not None
+
+    @property
+    def installed(self) -> bool:
+        return self._installed
+
+    def install(self) -> bool:
+        """Take over SIGINT and SIGTERM; False (nothing changed) outside the main thread."""
+        if self._installed:
+            return True
+        if threading.current_thread() is not threading.main_thread():
+            return False
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        for sig in _SIGNALS:
+            self._old[sig] = signal.signal(sig, self._on_signal)
+        self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        self._r, self._w = r, w
+        self._installed = True
+        self._thread = threading.Thread(target=self._wake_loop, name='bev-signals', daemon=True)
+        self._thread.start()
+        from bev_energy_model.nodes import EARLY_SIGNALS
+
+        for signum in EARLY_SIGNALS:  # while the executable was importing
+            self._note(signum)
+        EARLY_SIGNALS.clear()
+        return True
+
+    def attach(self, node) -> None:
+        """Log through ``node`` and wake its executor on a signal."""
+        self._logger = node.get_logger()
+        self._gc = node.create_guard_condition(lambda: None)
+        if self.requested:
+            self._gc.trigger()
+
+    def request(self, reason: str) -> None:
+        """Ask for a shutdown without a signal (e.g. a player at the end of its cycle)."""
+        if self.reason is None:
+            self.reason = reason
+        self._event.set()
+        gc = self._gc
+        if gc is not None:
+            gc.trigger()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Sleep up to ``timeout_s``, less when a shutdown is requested; True if it is."""
+        self._event.wait(timeout_s)
+        return self.requested
+
+    def describe(self) -> str:
+        """What ended the process, for the last log line."""
+        with self._lock:
+            names = [signal_name(s) for s in self.received]
+        if self.reason is None:
+            return 'the context was shut down'
+        if not names or (self._by_signal and len(names) == 1):
+            return self.reason
+        if self._by_signal:
+            return (
+                f'{self.reason} ({len(names)} signals: {", ".join(names)}; the later ones '
+                'were ignored)'
+            )
+        return f'{self.reason} (then {", ".join(names)}, ignored)'
+
+    def uninstall(self) -> None:
+        """Stop the wake-up thread and forget the node (before it is destroyed).  The Python
+        handlers stay: a signal from now until the process exits is ignored, not fatal."""
+        self._gc = None
+        self._logger = None
+        if self._thread is not None:
+            try:
+                os.write(self._w, bytes([_STOP_BYTE]))
+            except OSError:
+                pass
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    # -- internals ------------------------------------------------------------------------------
+    @staticmethod
+    def _on_signal(signum, frame) -> None:
+        # The interpreter has written signum to the wake-up pipe already; the thread acts on it.
+        # Nothing here may raise: this runs between any two bytecodes of the main thread.
+        return None
+
+    def _wake_loop(self) -> None:
+        while True:
+            try:
+                data = os.read(self._r, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            for signum in data:
+                if signum == _STOP_BYTE:
+                    return
+                self._note(signum)
+
+    def _note(self, signum: int) -> None:
+        with self._lock:
+            self._note_locked(signum)
+
+    def _note_locked(self, signum: int) -> None:
+        # log first, then let the main thread see it: the log stays in the order it happened
+        name = signal_name(signum)
+        first = self.reason is None
+        logger = self._logger
+        if logger is not None:
+            try:
+                if first:
+                    logger.info(f'{name} received: shutting down')
+                elif self.received:
+                    logger.warn(
+                        f'{name} received again (signal {len(self.received) + 1}): already '
+                        'shutting down; ignored until the node has finished'
+                    )
+                else:
+                    logger.info(
+                        f'{name} received while shutting down ({self.reason}): ignored '
+                        'until the node has finished'
+                    )
+            except Exception:  # noqa: BLE001 - logging may be gone at interpreter exit
+                pass
+        self.received.append(signum)
+        if first:
+            self.reason = name
+            self._by_signal = True
+            self._event.set()
+        gc = self._gc
+        if gc is not None:
+            try:
+                gc.trigger()
+            except Exception:  # noqa: BLE001 - destroyed meanwhile: nothing left to wake
+                pass
+
+
+#: how long a node process waits at its end for its subscribers' acknowledgements [s]
+FLUSH_BUDGET_S = 10.0
+
+
+def flush_publishers(node, budget_s: float = FLUSH_BUDGET_S) -> bool:
+    """Wait (at most ``budget_s`` in all) until every reliable subscriber has acknowledged what
+    this node published, so that a recorder still running gets the last messages before this
+    process's writers go away.  True when everything was acknowledged.  (The data itself is
+    delivered at once; the acknowledgements follow the writer's heartbeats: measured here 0 to
+    1.7 s after the last message on a quiet machine.  A sample the transport dropped is only
+    delivered by a retransmission, which needs the writer alive: with 3 s, a launch test on a
+    machine at load 6 on 2 cores lost 21 of 2,400 soc_estimate from the bag.  A queue that is
+    acknowledged returns at once, so the budget costs nothing when all is well.)"""
+    from rclpy.duration import Duration
+
+    if not node.context.ok():
+        return False
+    end = time.monotonic() + budget_s
+    ok = True
+    for pub in list(node.publishers):
+        left = end - time.monotonic()
+        if left <= 0:
+            return False
+        try:
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        except Exception:  # noqa: BLE001 - a destroyed or best-effort publisher: nothing to wait
+            pass
+    return ok
+
+
+def _log_anyway(node, level: str, text: str, alive: Optional[bool]) -> None:
+    import rclpy.logging
+
+    try:
+        if node.context.ok() if alive is None else alive:
+            logger = node.get_logger()
+        else:
+            logger = rclpy.logging.get_logger(f'{node.get_name()}.shutdown')
+        # one call site per level: rclpy refuses a call site whose severity changes
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warn':
+            logger.warning(text)
+        else:
+            logger.info(text)
+    except Exception:  # noqa: BLE001 - logging may be gone at interpreter exit
+        print(text, file=sys.stderr)
+
+
+def log_info(node, text: str, alive: Optional[bool] = None) -> None:
+    """Log through the node while its context is valid, else through a logger without a rosout
+    publisher (the node's would print 'Failed to publish log message to rosout: publisher's
+    context is invalid').  ``alive``: whether the context is valid, when the caller knows (an
+    on_shutdown callback must not ask: the context's lock is held then)."""
+    _log_anyway(node, 'info', text, alive)
+
+
+def log_warn(node, text: str, alive: Optional[bool] = None) -> None:
+    """As :func:`log_info`, level WARN."""
+    _log_anyway(node, 'warn', text, alive)
+
+
+def log_error(node, text: str, alive: Optional[bool] = None) -> None:
+    """As :func:`log_info`, level ERROR."""
+    _log_anyway(node, 'error', text, alive)
+
+
+def _wait_for_outputs(node, signals: ShutdownSignals) -> None:
+    """``start_when_matched``: the node takes no input (is not spun: its input stays queued in
+    DDS, reliable) until its outputs are matched, or a signal asks to stop."""
+    if not node.has_parameter('start_when_matched'):
+        return
+    counts = parse_topic_counts(node.get_parameter('start_when_matched').value)
+    missing = unmatched_outputs(node, counts)
+    if not missing:
+        return
+    node.get_logger().info(f'waiting for subscribers before taking input: {", ".join(missing)}')
+    t0 = time.monotonic()
+    while missing and not signals.requested:
+        signals.wait(0.01)
+        missing = unmatched_outputs(node, counts)
+    if not missing:
+        node.get_logger().info(f'outputs matched after {time.monotonic() - t0:.2f} s: starting')
+
+
+def init_process(args: Optional[List[str]] = None) -> ShutdownSignals:
+    """rclpy.init for a process that ends on SIGINT / SIGTERM through ShutdownSignals (not
+    rclpy's handlers, see there).  Returns the signals: ``attach(node)`` one node to be woken,
+    stop the main loop when ``requested``, and call :func:`end_process` last."""
+    from rclpy.signals import SignalHandlerOptions
+
+    signals = ShutdownSignals()
+    own = signals.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if own else None)
+    return signals
+
+
+def end_process(signals: ShutdownSignals) -> None:
+    """After the nodes are finished and destroyed: stop the wake-up thread, shut the context
+    down, and ignore further signals - the interpreter's finalization puts the default handlers
+    back, and a signal there would kill the process with -2 after a clean shutdown."""
+    signals.uninstall()
+    if rclpy.ok():
+        rclpy.shutdown()
+    if signals.installed:
+        for sig in _SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]] = None) -> int:
+    """Standard main(): init, build the node (a StartupError prints one line and exits 2), spin
+    until SIGINT / SIGTERM (any number of them, see ShutdownSignals) or until the node sets
+    ``exit_reason``, then finish: wait for the subscribers to acknowledge the last messages,
+    ``close()`` the node (the recorder finishes its bag), destroy it and shut the context down,
+    in that order.  A requested shutdown exits 0 (or the node's ``exit_code``)."""
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    signals = init_process(args)
+    node = None
+    executor = None
+    try:
+        if signals.requested:  # a signal while the executable was still starting
+            print(f'{signals.describe()} before the node started: not starting', file=sys.stderr)
+            return 0
+        try:
+            node = node_factory(args)
+        except StartupError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        signals.attach(node)
+        _wait_for_outputs(node, signals)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not signals.requested and executor.context.ok():
+                executor.spin_once()
+                why = getattr(node, 'exit_reason', None)
+                if why:
+                    signals.request(why)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            # only without our handlers (not the main thread) or after an outside shutdown
+            pass
+    finally:
+        if node is not None:
+            if not flush_publishers(node):
+                log_warn(
+                    node,
+                    f'not every subscriber acknowledged the last messages within '
+                    f'{FLUSH_BUDGET_S:g} s: a recorder may miss the last of them',
+                    None,
+                )
+            close = getattr(node, 'close', None)
+            if close:
+                close()
+            log_info(node, f'shut down: {signals.describe()}')
+            signals.uninstall()
+            if executor is not None:
+                executor.remove_node(node)
+                executor.shutdown()
+            node.destroy_node()
+        end_process(signals)
+    # after close(): finishing the bag may fail too (a full disk)
+    return int(getattr(node, 'exit_code', 0) or 0)

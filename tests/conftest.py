@@ -9,8 +9,17 @@ import math
 import os
 from pathlib import Path
 import random
+import signal
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+# A test run started as a background job of a non-interactive shell (`make test &`, a CI runner
+# that detaches) inherits SIGINT *ignored*, and so does every process a test starts: a Python
+# child then installs no KeyboardInterrupt handler, and the Ctrl-C tests (bev fleet, bev run,
+# ros2 launch, the recorder) measured the ignored signal instead of a user's Ctrl-C (4 of them
+# failed that way on a clean clone here).  A handler here makes the children start with the
+# default disposition, as from a terminal.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(101, 200)))
 
 import pytest  # noqa: E402

@@ -200,3 +200,21 @@ class ArrivalResult:
         out['std_other_wh'] = float(p.get('other', 0.0))
         out['calibrated'] = bool(self.calibrated)
         return out
+
+
+#: the fields of an arrival estimate a summary states (the pipeline's and the report's)
+ARRIVAL_SUMMARY_FIELDS = (
+    'progress_m',
+    'plan_length_m',
+    'distance_to_go_m',
+    'energy_to_go_wh',
+    'energy_to_go_lower_wh',
+    'energy_to_go_upper_wh',
+    'soc_now',
+    'soc_at_arrival',
+    'soc_at_arrival_lower',
+    'soc_at_arrival_upper',
+    'min_soc',
+    'probability_arrival',
+    'margin_m',
+)

@@ -66,6 +66,7 @@ from bev_energy_model.core.arrival import (
     calibration_from_fields,
     prior_calibration,
 )
+from bev_energy_model.core.arrival_types import ARRIVAL_SUMMARY_FIELDS
 from bev_energy_model.core.chain.model_stage import vehicle_as_set
 from bev_energy_model.core.forecast import ForecastConfig
 from bev_energy_model.core.route import PlanError, read_plan_csv
@@ -395,24 +396,7 @@ class ArrivalNode(Node):
                 'estimates': self.published,
                 'calibrated': bool(e.calibrated),
                 'stamp_s': stamp_to_s(e.header.stamp),
-                **{
-                    k: float(getattr(e, k))
-                    for k in (
-                        'progress_m',
-                        'plan_length_m',
-                        'distance_to_go_m',
-                        'energy_to_go_wh',
-                        'energy_to_go_lower_wh',
-                        'energy_to_go_upper_wh',
-                        'soc_now',
-                        'soc_at_arrival',
-                        'soc_at_arrival_lower',
-                        'soc_at_arrival_upper',
-                        'min_soc',
-                        'probability_arrival',
-                        'margin_m',
-                    )
-                },
+                **{k: float(getattr(e, k)) for k in ARRIVAL_SUMMARY_FIELDS},
             }
         }
 

@@ -27,6 +27,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from bev_energy_model.core.arrival_types import ARRIVAL_SUMMARY_FIELDS
 from bev_energy_model.core.model.fields import LIMITS
 from bev_energy_model.report.extract import (
     BagData,
@@ -195,21 +196,7 @@ ARRIVAL_STATUS = {
     6: 'unreachable',
 }
 #: the fields of the last arrival estimate the summary states
-ARRIVAL_LAST = (
-    'progress_m',
-    'plan_length_m',
-    'distance_to_go_m',
-    'energy_to_go_wh',
-    'energy_to_go_lower_wh',
-    'energy_to_go_upper_wh',
-    'soc_now',
-    'soc_at_arrival',
-    'soc_at_arrival_lower',
-    'soc_at_arrival_upper',
-    'min_soc',
-    'probability_arrival',
-    'margin_m',
-)
+ARRIVAL_LAST = ARRIVAL_SUMMARY_FIELDS
 
 
 def arrival_summary(ae: Dict[str, np.ndarray], data: BagData) -> Dict[str, Any]:

@@ -9,9 +9,11 @@ share/bev_energy_model/config/ and the launch arguments on top.  (Without launch
 runs in one process: ``ros2 run bev_energy_model pipeline`` or ``bev run``.)
 
 End of the drive (``exit_at_end:=true``, the default: a cycle is finite): the player exits once
-the EKF has acknowledged its last sample; the model, pack simulator and EKF are then stopped
-(SIGINT; each waits until its last messages are acknowledged, so that the recorder has them), and
-once all three have exited the launch shuts down, which stops the recorder: it takes what is
+the EKF has acknowledged its last sample (or ``exit_wait_s`` after the last acknowledgement);
+then the model, the pack simulator and the EKF are stopped one after the other, upstream first
+(SIGINT; each processes the input it still has queued, waits until its last messages are
+acknowledged, so that the next stage and the recorder have them, and exits; its exit stops the
+next).  Once the EKF has exited the launch shuts down, which stops the recorder: it takes what is
 still queued, finishes the bag and exits; then the launch ends.  ``exit_at_end:=false`` keeps
 the nodes up until Ctrl-C.  A chain node that exits before the end of the drive shuts the launch
 down as well (the recorder still finishes its bag), instead of leaving the player stalled.
@@ -34,6 +36,7 @@ from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, RegisterEv
 from launch.conditions import IfCondition
 from launch.substitutions import IfElseSubstitution, LaunchConfiguration, NotEqualsSubstitution
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 from bev_energy_model.pipeline import registry as _registry  # RECORDED: the chain topics
 
@@ -69,6 +72,8 @@ def generate_launch_description():
     record = LaunchConfiguration('record')
     exit_at_end = LaunchConfiguration('exit_at_end')
     log_time = LaunchConfiguration('log_time')
+    exit_wait_s = LaunchConfiguration('exit_wait_s')
+    window = LaunchConfiguration('window')
     recording = NotEqualsSubstitution(record, '')
 
     def matched(outputs):
@@ -149,30 +154,42 @@ def generate_launch_description():
                 # flow control: the EKF's estimate, the last stage, acknowledges
                 'flow_control_topic': 'soc_estimate',
                 'flow_control_type': 'soc_estimate',
+                'window': ParameterValue(window, value_type=int),
                 'exit_at_end': exit_at_end,
+                'exit_wait_s': ParameterValue(exit_wait_s, value_type=float),
             },
         ],
     )
 
-    chain = {'energy_model': model, 'pack_sim': pack, 'soc_ekf': ekf}
+    chain = {'energy_model': model, 'pack_sim': pack, 'soc_ekf': ekf}  # upstream first
     running = set(chain)
     ended = []  # the player has ended
+
+    def stop_next():
+        """After the drive: SIGINT the first stage still running (it processes the input it
+        has queued, waits for its outputs' acknowledgements and exits, see process.run_node);
+        its exit stops the next one; the last one's ends the launch.  All at once, a stage
+        stopped before its upstream had finished lost the input still on its way."""
+        for name, n in chain.items():
+            if name in running:
+                return [
+                    EmitEvent(
+                        event=launch.events.process.SignalProcess(
+                            signal_number=signal.SIGINT,
+                            process_matcher=launch.events.matches_action(n),
+                        )
+                    )
+                ]
+        return [EmitEvent(event=launch.events.Shutdown(reason='end of the drive'))]
 
     def on_player_exit(event, context):
         ended.append(event.returncode)
         how = 'ended' if event.returncode == 0 else f'failed (exit code {event.returncode})'
         return [
-            LogInfo(msg=f'cycle_player {how}: stopping the chain, then the recorder'),
-            *[
-                EmitEvent(
-                    event=launch.events.process.SignalProcess(
-                        signal_number=signal.SIGINT,
-                        process_matcher=launch.events.matches_action(n),
-                    )
-                )
-                for name, n in chain.items()
-                if name in running
-            ],
+            LogInfo(
+                msg=f'cycle_player {how}: stopping the chain stage by stage, then the recorder'
+            ),
+            *stop_next(),
         ]
 
     def on_chain_exit(name):
@@ -187,9 +204,7 @@ def generate_launch_description():
                         )
                     )
                 ]
-            if not running:
-                return [EmitEvent(event=launch.events.Shutdown(reason='end of the drive'))]
-            return []
+            return stop_next()
 
         return handler
 
@@ -217,6 +232,18 @@ def generate_launch_description():
                 default_value='true',
                 description='end the launch after the drive, once the recorder has closed the '
                 'bag; false = run until Ctrl-C',
+            ),
+            DeclareLaunchArgument(
+                'window',
+                default_value='64',
+                description='max_speed: samples in flight before the player waits for the '
+                "chain's acknowledgements (below every queue depth, 1000)",
+            ),
+            DeclareLaunchArgument(
+                'exit_wait_s',
+                default_value='5.0',
+                description='exit_at_end: the player ends at most this long [s] after the last '
+                'acknowledgement of the chain (the chain still finishes what it has)',
             ),
             DeclareLaunchArgument(
                 'log_time',

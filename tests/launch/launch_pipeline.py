@@ -5,7 +5,8 @@
 (tests/launch/test_pipeline_launch.py does that: the pytest plugins of launch_testing and
 launch_pytest in Jazzy do not load under pytest 9, see pytest.ini.)
 
-The five nodes as processes over a short drive (the first 240 s of UDDS) at max speed, recorded.
+The five nodes as processes over a short drive (the first 240 s of UDDS; BEV_LAUNCH_TEST_SAMPLES
+at 10 Hz) at max speed, recorded, with the launch arguments in BEV_LAUNCH_TEST_ARGS on top.
 While it runs: the launch ends by itself (exit_at_end) - every process exits without a
 Shutdown from the test.  After it: every process exited 0, the launch shut down for 'end of
 the drive', and the bag holds the whole chain: samples in = samples out on every per-sample
@@ -30,7 +31,12 @@ import launch_testing
 import launch_testing.actions
 import launch_testing.asserts
 
-N = 2400  # samples at 10 Hz
+N = int(os.environ.get('BEV_LAUNCH_TEST_SAMPLES', '2400'))  # samples at 10 Hz
+# extra launch arguments, 'name:=value' separated by spaces (test_pipeline_launch.py: the player
+# ends with the whole drive in flight: window:=N exit_wait_s:=0)
+EXTRA_ARGS = dict(
+    a.split(':=', 1) for a in os.environ.get('BEV_LAUNCH_TEST_ARGS', '').split() if ':=' in a
+)
 WATCHDOG_S = float(os.environ.get('BEV_LAUNCH_TEST_WATCHDOG_S', '240'))
 PROCESSES = ('cycle_player_node', 'model_node', 'pack_sim_node', 'ekf_node', 'recorder_node')
 PER_SAMPLE = (
@@ -74,9 +80,10 @@ def generate_test_description():
                 IncludeLaunchDescription(
                     PythonLaunchDescriptionSource(str(launch_file / 'pipeline.launch.py')),
                     launch_arguments={
-                        'cycle': str(_short_udds(out / 'udds_240s.csv')),
+                        'cycle': str(_short_udds(out / f'udds_{N // 10}s.csv')),
                         'max_speed': 'true',
                         'record': str(bag),
+                        **EXTRA_ARGS,
                     }.items(),
                 ),
                 # a watchdog: the launch must end by itself long before this
@@ -148,7 +155,7 @@ class TestAfterTheDrive(unittest.TestCase):
         self.assertLess(rmse, 1e-4)
         self.assertEqual(inside, 1.0)
         self.assertEqual(est[-1][1].status, 0)  # STATUS_OK: converged
-        # the drive's own time: the bag spans the 240 s of the drive (plus the few seconds of
+        # the drive's own time: the bag spans the drive (plus the few seconds of
         # /diagnostics before the player started: they carry the wall clock's stamps)
         d = info(bag)
         self.assertEqual(d['log_time'][0], 'header_stamp')

@@ -22,8 +22,22 @@ pytestmark = [
 ]
 
 
-def test_pipeline_launch_runs_the_drive_to_its_end(tmp_path):
-    env = dict(os.environ, BEV_LAUNCH_TEST_OUT=str(tmp_path), PYTHONUNBUFFERED='1')
+def _essentials(log: str) -> str:
+    """The lines that say how the run ended (the player's exit, every stage's end, warnings,
+    errors, the test results), then the tail: the tail alone hid which stage lost what."""
+    keys = ('exiting', 'shut down', 'queued', 'WARN', 'ERROR', 'Error', 'FAIL', 'closed')
+    lines = [ln for ln in log.splitlines() if any(k in ln for k in keys)]
+    return '\n'.join(lines[-80:]) + '\n[...]\n' + log[-4000:]
+
+
+def _run_launch_test(tmp_path, samples: int, args: str = '') -> str:
+    env = dict(
+        os.environ,
+        BEV_LAUNCH_TEST_OUT=str(tmp_path),
+        BEV_LAUNCH_TEST_SAMPLES=str(samples),
+        BEV_LAUNCH_TEST_ARGS=args,
+        PYTHONUNBUFFERED='1',
+    )
     xml = tmp_path / 'junit.xml'
     r = subprocess.run(
         ['launch_test', str(HERE / 'launch_pipeline.py'), '--junit-xml', str(xml)],
@@ -33,7 +47,7 @@ def test_pipeline_launch_runs_the_drive_to_its_end(tmp_path):
         env=env,
     )
     log = r.stdout + r.stderr
-    assert r.returncode == 0, log[-6000:]
+    assert r.returncode == 0, _essentials(log)
     cases = ET.parse(xml).getroot().iter('testcase')
     names = sorted(c.get('name') for c in cases)
     assert names == [
@@ -41,4 +55,19 @@ def test_pipeline_launch_runs_the_drive_to_its_end(tmp_path):
         'test_the_bag_holds_the_whole_chain',
         'test_the_launch_ends_by_itself',
     ], log[-3000:]
-    assert 'Traceback' not in log, log[-6000:]
+    assert 'Traceback' not in log, _essentials(log)
+    return log
+
+
+def test_pipeline_launch_runs_the_drive_to_its_end(tmp_path):
+    _run_launch_test(tmp_path, 2400)
+
+
+def test_pipeline_launch_loses_nothing_when_the_player_ends_with_the_drive_in_flight(tmp_path):
+    """The player publishes all 800 samples at once and exits at once (window 800, exit_wait_s
+    0): the chain has them queued when the drive ends.  Each stage then finishes its queue before
+    the next one is stopped, and the bag still holds every sample on every topic (before: 428
+    estimates of 800; a stall of the EKF at the end of a CI run lost 20 of 2,400 that way)."""
+    log = _run_launch_test(tmp_path, 800, 'window:=800 exit_wait_s:=0.0')
+    assert 'end of cycle and 800 of 800' not in log  # the chain really was behind
+    assert 'messages still queued' in log, _essentials(log)

@@ -10,7 +10,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import rclpy
 
@@ -202,6 +202,49 @@ class ShutdownSignals:
                 pass
 
 
+#: how long a node process may spend at its end on the input already queued [s]
+DRAIN_BUDGET_S = 30.0
+
+
+def drain_subscriptions(node, budget_s: float = DRAIN_BUDGET_S) -> Tuple[int, bool]:
+    """At the end of a process (a shutdown was requested): run the callbacks of every message
+    already queued on the node's subscriptions, round robin (one per subscription and pass, as
+    the executor would interleave them), until a pass finds every queue empty or ``budget_s``
+    has passed.  Timers do not run (a player must not publish more).  Returns (messages taken,
+    whether the queues were found empty).
+
+    Without it, a stage stopped while its input was queued lost that input: a launch whose
+    player ended with 800 samples in flight recorded 428 estimates of 800 (measured here).  A
+    live source keeps publishing while this runs; the first pass that finds nothing ends it."""
+    from rclpy.subscription import Subscription
+
+    end = time.monotonic() + budget_s
+    taken = 0
+    while time.monotonic() < end:
+        progress = False
+        for sub in list(node.subscriptions):
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:  # noqa: BLE001 - destroyed meanwhile: nothing to take
+                continue
+            if got is None:
+                continue
+            message_only = (
+                getattr(sub, '_callback_type', Subscription.CallbackType.MessageOnly)
+                == Subscription.CallbackType.MessageOnly
+            )
+            taken += 1
+            try:
+                sub.callback(*((got[0],) if message_only else got))
+            except Exception as exc:  # noqa: BLE001 - one bad message must not stop the end
+                log_error(node, f'at the end, a message on {sub.topic_name} failed: {exc!r}')
+            progress = True
+        if not progress:
+            return taken, True
+    return taken, False
+
+
 #: how long a node process waits at its end for its subscribers' acknowledgements [s]
 FLUSH_BUDGET_S = 10.0
 
@@ -314,7 +357,8 @@ def end_process(signals: ShutdownSignals) -> None:
 def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]] = None) -> int:
     """Standard main(): init, build the node (a StartupError prints one line and exits 2), spin
     until SIGINT / SIGTERM (any number of them, see ShutdownSignals) or until the node sets
-    ``exit_reason``, then finish: wait for the subscribers to acknowledge the last messages,
+    ``exit_reason``, then finish: process the input still queued (:func:`drain_subscriptions`),
+    wait for the subscribers to acknowledge the last messages,
     ``close()`` the node (the recorder finishes its bag), destroy it and shut the context down,
     in that order.  A requested shutdown exits 0 (or the node's ``exit_code``)."""
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -346,6 +390,17 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
             pass
     finally:
         if node is not None:
+            if node.context.ok():
+                taken, empty = drain_subscriptions(node)
+                if not empty:
+                    log_warn(
+                        node,
+                        f'input still arriving after {DRAIN_BUDGET_S:g} s at the end '
+                        f'({taken} messages processed meanwhile): stopping with the rest unread',
+                        None,
+                    )
+                elif taken:
+                    log_info(node, f'processed the {taken} messages still queued', None)
             if not flush_publishers(node):
                 log_warn(
                     node,

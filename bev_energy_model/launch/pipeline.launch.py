@@ -58,8 +58,18 @@ def _outputs(*counts):
     return without, ','.join(f'{t}:{n + 1}' for t, n in counts)
 
 
-_MODEL_OUT = _outputs(('powertrain_state', 2), ('model/battery_state', 0), ('energy_totals', 0))
-_PACK_OUT = _outputs(('pack/battery_state', 1), ('pack/truth', 0))
+# The chain subscribers of each output, as the nodes below subscribe with these parameters
+# (tests/launch/test_launch_gates.py builds the nodes and counts them): powertrain_state: pack
+# simulator, EKF; model_calibration: EKF (use_model_calibration); pack/battery_state: EKF and the
+# model (calibration estimate).  (pack/battery_state counted 1 let the pack start before the EKF
+# listened: a CI run's EKF got none of the 800 measurements and stepped on the model current.)
+_MODEL_OUT = _outputs(
+    ('powertrain_state', 2),
+    ('model/battery_state', 0),
+    ('energy_totals', 0),
+    ('model_calibration', 1),
+)
+_PACK_OUT = _outputs(('pack/battery_state', 2), ('pack/truth', 0))
 _EKF_OUT = _outputs(('soc_estimate', 1), ('range_estimate', 0), ('ekf/battery_state', 0))
 
 

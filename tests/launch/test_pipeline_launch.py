@@ -47,6 +47,7 @@ def _run_launch_test(tmp_path, samples: int, args: str = '') -> str:
         env=env,
     )
     log = r.stdout + r.stderr
+    (tmp_path / 'launch_test.log').write_text(log)  # the whole run, for a post-mortem
     assert r.returncode == 0, _essentials(log)
     cases = ET.parse(xml).getroot().iter('testcase')
     names = sorted(c.get('name') for c in cases)
@@ -65,9 +66,8 @@ def test_pipeline_launch_runs_the_drive_to_its_end(tmp_path):
 
 def test_pipeline_launch_loses_nothing_when_the_player_ends_with_the_drive_in_flight(tmp_path):
     """The player publishes all 800 samples at once and exits at once (window 800, exit_wait_s
-    0): the chain has them queued when the drive ends.  Each stage then finishes its queue before
-    the next one is stopped, and the bag still holds every sample on every topic (before: 428
-    estimates of 800; a stall of the EKF at the end of a CI run lost 20 of 2,400 that way)."""
-    log = _run_launch_test(tmp_path, 800, 'window:=800 exit_wait_s:=0.0')
-    assert 'end of cycle and 800 of 800' not in log  # the chain really was behind
-    assert 'messages still queued' in log, _essentials(log)
+    0): the chain may still have most of them queued when the drive ends (how many depends on
+    the machine).  Each stage then finishes its queue before the next one is stopped, and the bag
+    holds every sample on every topic (stopping the three stages at once, measured here: 428
+    estimates of 800).  The drain itself: tests/ros/test_drain.py."""
+    _run_launch_test(tmp_path, 800, 'window:=800 exit_wait_s:=0.0')

@@ -118,6 +118,7 @@ def test_launch_file_names_only_what_exists():
         'launch.conditions',
         'launch.substitutions',
         'launch_ros.actions',
+        'launch_ros.parameter_descriptions',  # ParameterValue: typed launch arguments
     }
     # and every module it imports exists (a moved module once passed here from a stale install)
     import importlib.util

@@ -19,10 +19,10 @@ def test_drain_runs_every_queued_message_and_no_timer(ros_context):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Int64
+    from waiting import wait_until
 
     from bev_energy_model.nodes.common import data_qos
     from bev_energy_model.nodes.process import drain_subscriptions
-    from waiting import wait_until
 
     src = rclpy.create_node('drain_src', context=ros_context)
     dst = rclpy.create_node('drain_dst', context=ros_context)

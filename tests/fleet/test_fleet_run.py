@@ -114,7 +114,14 @@ def test_unreachable_scheduler_one_clear_error(trips, tmp_path):
     assert len(err) == 1 and 'cannot reach the Dask scheduler tcp://127.0.0.1:9' in err[0]
 
 
-def test_ctrl_c_keeps_what_is_done(trips, tmp_path):
+@pytest.mark.parametrize(
+    'signals,code',
+    [((signal.SIGINT,), 130), ((signal.SIGTERM,), 143), ((signal.SIGINT, signal.SIGTERM), 130)],
+    ids=['ctrl-c', 'sigterm', 'ctrl-c-then-term'],
+)
+def test_ctrl_c_keeps_what_is_done(trips, tmp_path, signals, code):
+    """Ctrl-C, a SIGTERM (a job scheduler's stop), or a signal and then another one while it
+    stops: the drives done are kept, the tables are written, a re-run resumes."""
     ins = [trips / 'TripA05.csv'] * 1 + [trips / 'TripA07.csv', trips / 'TripB30.csv']
     many = tmp_path / 'many'
     many.mkdir()
@@ -132,11 +139,15 @@ def test_ctrl_c_keeps_what_is_done(trips, tmp_path):
         if journal.exists() and journal.read_text().count('\n') >= 1:
             break
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    for sig in signals:
+        proc.send_signal(sig)
     so, se = proc.communicate(timeout=120)
-    assert proc.returncode == 130, (so, se)
+    assert proc.returncode == code, (so, se)
     n = len(_rows(out))
     assert 1 <= n < N_CTRL_C and 'interrupted' in se
+    assert signal.Signals(signals[0]).name in se
+    if len(signals) > 1:
+        assert 'again: already stopping' in se
     lines = [json.loads(x) for x in journal.read_text().splitlines()]
     assert all(r['status'] == 'ok' for r in lines)
     p = _bev('fleet', 'run', many, '--out', out, '--workers', '1')  # resume

@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import json
 from pathlib import Path
+import signal
 import sys
 import time
 from typing import Dict, List, Tuple
@@ -179,7 +180,61 @@ def check_out(out: str, inputs: List[str]) -> Path:
     return p
 
 
+class _Stop:
+    """SIGINT and SIGTERM during a fleet run: the first one raises KeyboardInterrupt where the
+    main thread is (run_tasks cancels what runs and keeps what is done); later ones are noted and
+    ignored until the journal is closed and the tables are written (a second Ctrl-C, or a job
+    scheduler's TERM after an INT, interrupted writing results.parquet otherwise).  Exit code
+    128 + the first signal's number (130 for SIGINT, 143 for SIGTERM).  Outside the main thread
+    nothing is installed (Python's defaults stay)."""
+
+    def __init__(self):
+        self.signum = None
+        self.armed = True  # False once the drives are done: a signal then only gets noted
+        self._old = {}
+
+    def __enter__(self):
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+            if self.armed:
+                raise KeyboardInterrupt
+        print(
+            f'bev fleet: {signal.Signals(signum).name} again: already stopping, writing what is '
+            'done', file=sys.stderr, flush=True,
+        )  # fmt: skip
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + int(self.signum or signal.SIGINT)
+
+
 def main(args) -> int:
+    with _Stop() as stop:
+        try:
+            code = _main(args, stop)
+        except KeyboardInterrupt:  # outside run_tasks (starting the cluster): nothing ran
+            print(
+                'bev fleet: interrupted while starting: the rows of earlier runs are kept in the '
+                'journal (run again to resume)', file=sys.stderr,
+            )  # fmt: skip
+            return stop.exit_code
+    return code
+
+
+def _main(args, stop: _Stop) -> int:
     from bev_energy_model.bag.paths import OutputError
     from bev_energy_model.commands.replay import recorded_parameters
     from bev_energy_model.errors import StartupError
@@ -275,6 +330,7 @@ def main(args) -> int:
             with Progress('fleet', total=total) as prog:
                 stats = run_tasks(client, tasks(), total, journal.append, progress=prog)
         finally:
+            stop.armed = False  # from here on a signal waits for the tables
             try:
                 client.close()
                 if cluster is not None:
@@ -290,10 +346,11 @@ def main(args) -> int:
         f'bev fleet: {stats["done"]} drive(s) run, {stats["errors"]} error row(s); {n} rows in '
         f'{out}/results.parquet, results.csv' + ('' if args.no_figures else ', summary.md')
     )
-    if stats['interrupted']:
-        print('bev fleet: interrupted: the drives done are kept (run again to resume)',
+    if stats['interrupted'] or stop.signum is not None:
+        why = signal.Signals(stop.signum).name if stop.signum else 'interrupted'
+        print(f'bev fleet: interrupted ({why}): the drives done are kept (run again to resume)',
               file=sys.stderr)  # fmt: skip
-        return 130
+        return stop.exit_code
     return 1 if stats['errors'] else 0
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import math
+import operator
 from typing import Any, Callable, List, Mapping, Optional, Sequence
 
 from ..calibration import CalibrationConfig, OnlineCalibration, WindowResult
@@ -31,6 +32,7 @@ CALIBRATION_MODES = ('apply', 'estimate', 'off')
 
 #: the float outputs of a step that must be finite to be published
 _FLOATS = tuple(SIM_FIELDS.index(f) for f in SIM_FIELDS if f not in INT_FIELDS)
+_float_fields = operator.itemgetter(*_FLOATS)
 
 
 def _ignore(*_args) -> None:
@@ -245,7 +247,12 @@ class ModelStage:
             windows = self.cal.add_row(t, r, tag)
             if self.mode == 'apply':
                 out = self.cal.calibrated_step(t, v, g, aux, r.distance_m)
-        if not all(math.isfinite(out[k]) for k in _FLOATS):
+        # one sum of the float fields is finite exactly when every field is (a NaN or an
+        # infinity carries through; an overflow of finite values would only send it to the
+        # field-by-field check): one C-level pass instead of 36 generator steps
+        if not math.isfinite(sum(_float_fields(out))) and not all(
+            math.isfinite(out[k]) for k in _FLOATS
+        ):
             # must not happen; never publish NaN
             return self.reject('non_finite_output', 'the model produced a non-finite value')
         self._last_t, self._last_v = t, v

@@ -123,6 +123,53 @@ from .tables import SmoothedTables
 __all__ = ['SocEkf', 'run_ekf']
 
 
+class _Kf(ExtendedKalmanFilter):
+    """filterpy's EKF whose state the fast back-end hands over as lists (:meth:`set_lists`,
+    :meth:`lists`): ``x`` and ``P`` become arrays only when somebody reads them, so a step of
+    the fast back-end costs no numpy round trip (it was ~7 % of an offline chain's time).  The
+    arrays equal what ``np.array`` of the lists gave before (float64, x a column).  Handed-over
+    lists are never changed afterwards; the filterpy back-end uses x and P as filterpy does."""
+
+    _xl = None
+    _Pl = None
+
+    @property
+    def x(self):
+        xl = self._xl
+        if xl is not None:
+            self._xa = np.array(xl, dtype=float).reshape(len(xl), 1)
+            self._xl = None
+        return self._xa
+
+    @x.setter
+    def x(self, value):
+        self._xa = value
+        self._xl = None
+
+    @property
+    def P(self):
+        Pl = self._Pl
+        if Pl is not None:
+            self._Pa = np.array(Pl, dtype=float)
+            self._Pl = None
+        return self._Pa
+
+    @P.setter
+    def P(self, value):
+        self._Pa = value
+        self._Pl = None
+
+    def set_lists(self, x: List[float], P: List[List[float]]) -> None:
+        self._xl = x
+        self._Pl = P
+
+    def lists(self):
+        """(x, P) as lists (not to be changed in place)."""
+        x = self._xl if self._xl is not None else self._xa[:, 0].tolist()
+        P = self._Pl if self._Pl is not None else self._Pa.tolist()
+        return x, P
+
+
 class SocEkf(RestReadings):
     """Streaming SOC EKF.  ``step(dt_s, current_a, voltage_v=None, current_measured=True,
     temperature_c=None)``; ``soc0=None`` cold-starts from the first voltage."""
@@ -180,7 +227,7 @@ class SocEkf(RestReadings):
         p = config.divergence_probability
         self._div_hi = _chi2_ppf(p, N) / N
         self._div_lo = _chi2_ppf(1.0 - p, N) / N
-        self.kf = ExtendedKalmanFilter(dim_x=n, dim_z=1, dim_u=1)
+        self.kf = _Kf(dim_x=n, dim_z=1, dim_u=1)
         self._set_temperature(None)
         self.reset(soc0, v_rc0)
 
@@ -401,9 +448,8 @@ class SocEkf(RestReadings):
         f = 0.0
         c = 1.0
         ic = self._ic
-        x = self.kf.x
         if ic >= 0:
-            c = float(x[ic, 0])
+            c = float(self.kf.lists()[0][ic])
             f = -current * k
         else:
             u[0] = -k * current
@@ -459,7 +505,9 @@ class SocEkf(RestReadings):
                     Pi[j] = m
                     P[j][i] = m
         floor = self.cfg.p_eig_floor
-        # Cholesky test (rows of L built with sum/zip: the inner products in C)
+        # Cholesky test.  The inner products as plain loops, summed from 0.0 left to right as
+        # sum() did (the same numbers): a generator per entry cost more than the arithmetic
+        # for these few states (bench/bench_fleet.py).
         L = []
         ok = True
         sqrt = math.sqrt
@@ -468,8 +516,14 @@ class SocEkf(RestReadings):
             Li = []
             for j in range(i):
                 Lj = L[j]
-                Li.append((Pi[j] - sum(a * b for a, b in zip(Li, Lj))) / Lj[j])
-            d = Pi[i] - sum(a * a for a in Li)
+                acc = 0.0
+                for k in range(j):
+                    acc += Li[k] * Lj[k]
+                Li.append((Pi[j] - acc) / Lj[j])
+            acc = 0.0
+            for a in Li:
+                acc += a * a
+            d = Pi[i] - acc
             if not d > floor:
                 ok = False
                 break
@@ -586,7 +640,7 @@ class SocEkf(RestReadings):
             x = kf.x[:, 0].tolist()
             P = kf.P.tolist()
         else:
-            x, P = self._predict_lists(kf.x[:, 0].tolist(), kf.P.tolist(), d, f, u, Q)
+            x, P = self._predict_lists(*kf.lists(), d, f, u, Q)
         x = self._clamp(x)
         # ---------------- update
         h, H, r0t = self._measurement(x, I)
@@ -644,8 +698,7 @@ class SocEkf(RestReadings):
             x, P = self._reinit(x, P, z, I)
             event = EVENT_DIVERGENCE
         x, P = self._guard(x, P)
-        kf.x = np.array(x).reshape(n, 1)
-        kf.P = np.array(P)
+        kf.set_lists(x, P)
         return self._output(x, y if z is not None else 0.0, S, nis, accepted, event, P, weight)
 
     def _predict_lists(self, x, P, d, f, u, Q):

@@ -10,9 +10,12 @@ memory against the fleet size, and the same drives through bev replay (rclpy) fo
 2. scaling: the 26 shared trips (../shared/data/tum_i3) plus a synthetic fleet (bags built from
    the shipped cycles, 1 Hz, vehicles varied: the three presets at masses 1100..1800 kg, a
    simulated pack with sensor noise - core.pack) on a LocalCluster of 1 and of 2 workers; the
-   same tasks in both.
+   same tasks in both; and the same tasks on a plain process pool of 1 and 2 (no Dask): the
+   machine's own ceiling for two busy processes.
 3. overhead per task: 200 drives of 10 samples on 2 workers (wall / n minus the task's own time).
-4. driver memory: tracemalloc peak of the driver while it runs 50 and all synthetic drives.
+4. driver memory: tracemalloc peak of the driver while it runs 50 and all synthetic drives, with
+   the embedded LocalCluster (its scheduler inside the driver) and with ``dask scheduler`` /
+   ``dask worker`` processes (the cluster case: the driver alone).
 5. bev replay (rclpy, one process per drive) of ``--replay`` shared trips vs the same trips
    through the offline chain.
 Real-data numbers only on the shared trips (the held-out trips are never read).
@@ -234,6 +237,57 @@ def run_on(workers: int, tasks, trace=False):
     return wall, sum(r['wall_s'] for r in rows), peak
 
 
+def pool_on(workers: int, tasks):
+    """The same tasks on a plain process pool (no Dask): what this machine gives two busy
+    processes at best, the ceiling of the Dask figure (a reference only; bev fleet is Dask)."""
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+
+    from bev_energy_model.fleet.drive import run_task
+
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context('spawn')) as ex:
+        list(ex.map(run_task, tasks[:workers]))  # the processes are up and warm
+        t0 = time.perf_counter()
+        rows = list(ex.map(run_task, tasks, chunksize=1))
+        wall = time.perf_counter() - t0
+    assert all(r['status'] == 'ok' for r in rows)
+    return wall
+
+
+def run_on_scheduler(tasks, workers: int = 2):
+    """The tasks through a scheduler and workers in their own processes (``dask scheduler``,
+    ``dask worker``: the cluster case, bev fleet --scheduler): the driver's tracemalloc peak
+    is then the driver's alone (the embedded LocalCluster's scheduler lives in the driver)."""
+    from distributed import Client
+
+    from bev_energy_model.fleet.runner import run_tasks
+
+    port = 8786 + (os.getpid() % 500)
+    addr = f'tcp://127.0.0.1:{port}'
+    procs = [subprocess.Popen(['dask', 'scheduler', '--port', str(port), '--no-dashboard'],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
+    try:
+        client = Client(addr, timeout='60s', set_as_default=False)
+        for _ in range(workers):
+            cmd = ['dask', 'worker', addr, '--nthreads', '1', '--memory-limit', '0',
+                   '--no-dashboard']  # fmt: skip
+            procs.append(
+                subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            )
+        client.wait_for_workers(workers, timeout=120)
+        tracemalloc.start()
+        run_tasks(client, tasks, len(tasks), lambda r: None)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        client.close()
+        return peak
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=60)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--synthetic', type=int, default=300)
@@ -258,6 +312,13 @@ def main():
                 f'task time {own1:.1f} s / {own2:.1f} s (2 workers share 2 cores with the '
                 'driver and the scheduler)'
             )
+            c1 = pool_on(1, tasks)
+            c2 = pool_on(2, tasks)
+            print(
+                f'   the ceiling: the same tasks on a plain process pool (no Dask) 1 process '
+                f'{c1:.1f} s, 2 processes {c2:.1f} s: {c1 / c2:.2f}x - what two busy processes '
+                'get on this machine'
+            )
             tiny = []
             for k in range(200):  # 10-sample drives: the cost of a task itself
                 (tmp / 'tiny').mkdir(exist_ok=True)
@@ -275,6 +336,10 @@ def main():
             for n in sorted({min(50, len(syn)), len(syn)}):
                 _, _, peak = run_on(2, _tasks(syn[:n]), trace=True)
                 print(f'4. driver memory, {n:4d} drives: tracemalloc peak {peak / 1e6:.2f} MB')
+            for n in sorted({min(50, len(syn)), len(syn)}):
+                peak = run_on_scheduler(_tasks(syn[:n]))
+                print(f'   with the scheduler in its own process (the cluster case), {n:4d} '
+                      f'drives: driver peak {peak / 1e6:.2f} MB')  # fmt: skip
         if a.replay:
             from bev_energy_model.core.chain import run_chain  # noqa: F401
             from bev_energy_model.fleet.drive import run_task

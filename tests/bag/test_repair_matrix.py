@@ -234,6 +234,61 @@ def test_lost_first_chunk_without_summary_counts_what_it_cannot_name(tmp_path, o
     assert 'no summary names it' in '\n'.join(rep.lines())
 
 
+def _message_index_after(data, chunks, k):
+    """Offset of the first message index record behind chunk k."""
+    off, length, _ = chunks[k]
+    p = off + length
+    assert data[p] == 0x07, data[p]
+    return p
+
+
+def test_a_damaged_length_between_chunks_loses_no_chunk(tmp_path, original):
+    """A message index record's length that reads as valid but runs over the next chunks: the
+    walk went on behind it and lost every chunk it skipped (random damage found it); now the
+    record is seen to run over a chunk the summary names, and nothing is lost."""
+    _, data, chunks, _ = original
+    b = bytearray(data)
+    p = _message_index_after(data, chunks, 5)
+    struct.pack_into('<Q', b, p + 1, chunks[9][0] - (p + 9))  # lands on chunk 9
+    rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)
+    assert got == _all(chunks) and not rep.lost
+    assert any('runs over the chunk' in n for n in rep.notes)
+
+
+@pytest.mark.parametrize(
+    'opcode', [0x08, 0x0B, 0x0F, 0x02], ids=['chunk-index', 'statistics', 'data-end', 'footer']
+)
+def test_an_opcode_that_reads_as_the_end_of_the_data_loses_no_chunk(tmp_path, original, opcode):
+    """A flipped opcode that makes a message index read as a summary record, DataEnd or the
+    footer stopped the walk there: every chunk behind it was lost.  Now the chunks that follow
+    are found and kept."""
+    _, data, chunks, _ = original
+    b = bytearray(data)
+    b[_message_index_after(data, chunks, 3)] = opcode
+    rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)
+    assert got == _all(chunks) and not rep.lost
+
+
+def test_a_damaged_summary_name_is_not_written(tmp_path, original):
+    """The first chunk (the channel records) lost and a topic name flipped in the summary (its
+    CRC then fails): the messages of that channel are counted as dropped, not written under the
+    damaged name; metadata.yaml confirms the others."""
+    _, data, chunks, summary = original
+    b = bytearray(data)
+    off, length, _ = chunks[0]
+    b[off + length // 2] ^= 0xFF
+    start = struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
+    at = data.index(b'/drive_sample', start)
+    b[at + 2] ^= 0x20  # '/dRive_sample'
+    rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)
+    topics = {t for t, _, _ in got}
+    assert topics == {'/battery/state', '/vehicle/hvac_power'}
+    assert set(got) <= set(_all(chunks))
+    n_drive = sum(1 for k, c in enumerate(chunks) if k for m in c[2] if m[0] == '/drive_sample')
+    assert rep.orphans == n_drive
+    assert any('not in metadata.yaml' in n for n in rep.notes)
+
+
 @given(
     flips=st.lists(
         st.tuples(st.floats(min_value=0.0, max_value=0.999), st.integers(1, 255)),
@@ -262,9 +317,13 @@ def test_random_damage_never_invents_and_keeps_untouched_chunks(tmp_path_factory
         assert isinstance(exc, BagError) and '\n' not in str(exc)
         return
     allm = set(_all(chunks))
-    assert set(got) <= allm  # nothing invented
+    assert set(got) <= allm  # nothing invented (no message under a damaged name either)
     untouched = set(_expect(chunks, hit))
-    assert untouched <= set(got)  # every chunk the damage missed is kept
+    # every chunk the damage missed is kept - or, when the damage took every intact definition
+    # of its channel (the first chunk and the summary's channel records), its messages are
+    # counted as dropped, never guessed
+    missing = untouched - set(got)
+    assert len(missing) <= rep.orphans, (len(missing), rep.orphans, rep.lines()[:8])
 
 
 def test_cli_report(tmp_path, original, capsys):

@@ -16,9 +16,14 @@ damaged length makes it read past a record or give up on the rest:
    record *length* does not lose it when its content checks out.  The data-section CRC of
    ``DataEnd`` is checked too (it also covers message indexes, which are not needed here).
 3. **Resync after damage** at the next chunk the summary's chunk index names, or else by scanning
-   forward for the next record that parses as a complete chunk and passes its CRC.
+   forward for the next record that parses as a complete chunk and passes its CRC.  Damage that
+   reads as valid is caught too: a record between chunks whose length runs over a chunk the
+   index names, a message index that does not hold together, and a record that reads as the end
+   of the data (summary record, DataEnd, footer) with intact chunks behind it; and every chunk
+   the index names that the walk still did not reach is read at its own offset.
 4. Schemas and channels missing from the kept chunks (they were in a lost one) come from the
-   summary; messages whose channel nobody names are counted, not guessed.
+   summary - from a summary that failed its CRC only when metadata.yaml lists the same topic and
+   type; messages whose channel nobody names are counted, not guessed.
 
 What was lost is reported (:class:`RepairReport`): each lost chunk (index, offset, reason, its
 log-time range, its messages by topic when the summary or the message indexes after it say so),
@@ -31,6 +36,7 @@ bag of ours is replaced, staged until complete).  The bounded byte parser is :mo
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 import datetime as _dt
 import logging
@@ -253,7 +259,7 @@ def repair_bag(
             raise BagError(f'{mcap_file}: not an MCAP file, nothing to recover')
         buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            scan = _scan(buf, size, rep)
+            scan = _scan(buf, size, rep, info)
             expected = _expected(scan, info, rep)
             _write(out, overwrite, buf, scan, info, rep, mcap_file, expected)
         finally:
@@ -284,8 +290,9 @@ class _Scan:
             self.max_ns = log_ns
 
 
-def _scan(buf, size: int, rep: RepairReport) -> _Scan:
-    """Walk the file (see the module doc)."""
+def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = None) -> _Scan:
+    """Walk the file (see the module doc).  ``info``: the bag's metadata.yaml ({} or None when
+    there is none), which confirms the channels of a summary that failed its CRC."""
     if bytes(buf[:8]) != MCAP_MAGIC:
         # a damaged header: still an MCAP file when an intact chunk can be found in it
         if _scan_for_chunk(buf, 0, min(size, 1 << 26), size) is None:
@@ -299,13 +306,16 @@ def _scan(buf, size: int, rep: RepairReport) -> _Scan:
         key=lambda ci: ci.offset,
     )
     by_offset = {ci.offset: ci for ci in index}
+    offsets = [ci.offset for ci in index]
+    seen: set = set()  # offsets of the chunks kept or counted lost
     pos = 8
     data_end = False
     while pos < data_limit:
         if buf[pos] == OP_CHUNK or pos in by_offset:
             rep.chunks += 1
+            seen.add(pos)
             try:
-                h, recs, note = _read_chunk(buf, pos, data_limit, indexed=pos in by_offset)
+                h = _take_chunk(buf, pos, data_limit, pos in by_offset, sc, rep)
             except (_Bad, struct.error) as exc:
                 nxt = _on_bad_chunk(
                     buf, pos, str(exc), data_limit, footer, index, by_offset, sc, rep
@@ -314,20 +324,18 @@ def _scan(buf, size: int, rep: RepairReport) -> _Scan:
                     break
                 pos = nxt
                 continue
-            if note:
-                rep.notes.append(f'chunk {rep.chunks} at byte {pos}: {note}; kept (its CRC holds)')
-            for rop, r in recs:
-                if rop == OP_SCHEMA:
-                    sc.schemas.setdefault(r.id, r)
-                elif rop == OP_CHANNEL:
-                    sc.channels.setdefault(r.id, r)
-                else:
-                    sc.saw(r[2])
-            sc.kept.append(('chunk', pos, pos in by_offset))
             pos = h.end
             continue
         try:
             rop, cs, ce = _record_at(buf, pos, data_limit)
+            # a record between chunks whose length runs over a chunk the index names, or a
+            # message index that does not hold together: its length field is damaged (read as
+            # it stands, it skipped the chunks behind it)
+            k = bisect.bisect_right(offsets, pos)
+            if k < len(offsets) and offsets[k] < ce:
+                raise _Bad(f'record (opcode 0x{rop:02x}) runs over the chunk at {offsets[k]}')
+            if rop == OP_MESSAGE_INDEX:
+                _check_message_index(buf, cs, ce)
         except (_Bad, struct.error) as exc:
             nxt = _resync(buf, pos + 1, data_limit, index)
             if nxt is not None:
@@ -339,6 +347,17 @@ def _scan(buf, size: int, rep: RepairReport) -> _Scan:
             else:
                 rep.notes.append(f'unreadable bytes from byte {pos} to the summary ({exc})')
             break
+        if rop in _SUMMARY_OPS or rop == OP_FOOTER or rop == OP_DATA_END:
+            # the data section ends here - unless intact chunks follow (a damaged opcode that
+            # reads as a summary record or DataEnd stopped the walk and lost them)
+            nxt = _resync(buf, ce, data_limit, index)
+            if nxt is not None:
+                rep.notes.append(
+                    f'record 0x{rop:02x} at byte {pos} inside the data section (intact chunks '
+                    f'follow at {nxt}): skipped as damaged'
+                )
+                pos = nxt
+                continue
         c = _Cursor(buf, cs, ce)
         try:
             if rop == OP_SCHEMA:
@@ -365,10 +384,94 @@ def _scan(buf, size: int, rep: RepairReport) -> _Scan:
         except (_Bad, struct.error) as exc:
             rep.notes.append(f'record 0x{rop:02x} at byte {pos} unreadable ({exc})')
         pos = ce
+    _index_pass(buf, data_limit, index, seen, sc, rep)
+    _confirm_summary_channels(sc, info or {}, rep)
     if not data_end and not rep.truncated and summary.start is None:
         _truncated(rep, sc, rep.stop_reason or 'no data end, summary or footer')
     _name_lost(sc, rep)
     return sc
+
+
+def _confirm_summary_channels(sc: _Scan, info: Dict[str, Any], rep: RepairReport) -> None:
+    """A summary that failed its CRC may carry a damaged name: its channels that the kept
+    chunks do not define are used only when metadata.yaml lists the same topic with the same
+    type; the others are dropped, so their messages are counted (orphans), never written under
+    a name the bag did not have (a flipped byte wrote messages to '/dXive_sample', measured by
+    tests/bag/test_repair_matrix.py's random damage).  Without metadata.yaml they are used, and
+    the report says the summary failed its CRC."""
+    s = sc.summary
+    if s.crc_ok is not False or not s.channels:
+        return
+    listed = set()
+    for t in info.get('topics_with_message_count') or []:
+        try:
+            md = t['topic_metadata']
+            listed.add((str(md['name']), str(md['type'])))
+        except (KeyError, TypeError):
+            continue
+    if not listed:
+        return
+    for cid, ch in list(s.channels.items()):
+        if cid in sc.channels:
+            continue  # a kept chunk defines it
+        sch = sc.schemas.get(ch.schema_id) or s.schemas.get(ch.schema_id)
+        if sch is None or (ch.topic, sch.name) not in listed:
+            del s.channels[cid]
+            rep.notes.append(
+                f'channel #{cid} {ch.topic!r} of the summary (CRC mismatch) is not in '
+                'metadata.yaml: not used (its messages are counted, not named)'
+            )
+
+
+def _take_chunk(buf, pos: int, limit: int, indexed: bool, sc: _Scan, rep: RepairReport):
+    """Keep the chunk at ``pos`` (its schemas, channels, messages); its head.  _Bad when it is
+    not intact."""
+    h, recs, note = _read_chunk(buf, pos, limit, indexed=indexed)
+    if note:
+        rep.notes.append(f'chunk {rep.chunks} at byte {pos}: {note}; kept (its CRC holds)')
+    for rop, r in recs:
+        if rop == OP_SCHEMA:
+            sc.schemas.setdefault(r.id, r)
+        elif rop == OP_CHANNEL:
+            sc.channels.setdefault(r.id, r)
+        else:
+            sc.saw(r[2])
+    sc.kept.append(('chunk', pos, indexed))
+    return h
+
+
+def _check_message_index(buf, cs: int, ce: int) -> None:
+    """A message index record holds together: channel id, then (time, offset) pairs filling
+    the record exactly.  _Bad otherwise."""
+    c = _Cursor(buf, cs, ce)
+    c.u16()
+    n = c.u32()
+    if n % 16 or cs + 6 + n != ce:
+        raise _Bad('message index record does not hold together')
+
+
+def _index_pass(buf, limit: int, index, seen: set, sc: _Scan, rep: RepairReport) -> None:
+    """Every chunk the summary's index names that the walk did not reach (damage it could not
+    see through - a length or opcode that read as valid - made it skip or stop) is read at its
+    own offset: kept when intact, else counted lost.  The kept ones go into file order."""
+    missed = [ci for ci in index if ci.offset not in seen]
+    if not missed:
+        return
+    for ci in missed:
+        rep.chunks += 1
+        try:
+            _take_chunk(buf, ci.offset, limit, True, sc, rep)
+        except (_Bad, struct.error) as exc:
+            lost = _lost_chunk(buf, rep.chunks, ci.offset, str(exc), limit, ci)
+            rep.bad_chunks += 1
+            rep.lost.append(lost)
+            _log.info('chunk %d at byte %d lost: %s', lost.index, ci.offset, exc)
+    rep.notes.append(
+        f'{len(missed)} chunk(s) the walk of the data section did not reach were read at the '
+        "offsets the summary's chunk index gives"
+    )
+    sc.kept.sort(key=lambda k: k[1])  # file order (messages are written in it)
+    rep.lost.sort(key=lambda lost: lost.offset)
 
 
 def _truncated(rep: RepairReport, sc: _Scan, why: str) -> None:

@@ -208,7 +208,9 @@ def _tasks(paths):
 def run_on(workers: int, tasks, trace=False):
     from distributed import Client, LocalCluster
 
-    from bev_energy_model.fleet.runner import run_tasks
+    from bev_energy_model.fleet.runner import limit_debug_logs, run_tasks
+
+    limit_debug_logs()  # as bev fleet's connect()
 
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None, memory_limit=0)  # fmt: skip
@@ -260,8 +262,9 @@ def run_on_scheduler(tasks, workers: int = 2):
     is then the driver's alone (the embedded LocalCluster's scheduler lives in the driver)."""
     from distributed import Client
 
-    from bev_energy_model.fleet.runner import run_tasks
+    from bev_energy_model.fleet.runner import limit_debug_logs, run_tasks
 
+    limit_debug_logs()  # as bev fleet's connect()
     port = 8786 + (os.getpid() % 500)
     addr = f'tcp://127.0.0.1:{port}'
     procs = [subprocess.Popen(['dask', 'scheduler', '--port', str(port), '--no-dashboard'],

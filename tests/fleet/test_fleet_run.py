@@ -191,3 +191,25 @@ def test_killed_worker_drive_is_retried(trips, tmp_path):
     assert stats['done'] == len(tasks) and not stats['interrupted']
     assert sorted(r['name'] for r in rows) == sorted(t.name for t in tasks)
     assert all(r['status'] == 'ok' for r in rows), [r['status'] for r in rows]
+
+
+def test_the_driver_keeps_no_message_log_that_grows_with_the_fleet():
+    """Dask keeps each connection's last distributed.admin.low-level-log-length messages
+    (default 1000) and a submitted drive's message holds its pickled settings: the driver grew
+    by ~10 kB a drive up to 1,000 drives (bench/bench_fleet.py part 4: 1.3 -> 4.6 MB from 50 to
+    300 drives, the scheduler in its own process; 0.9 -> 1.0 MB with the limit).  connect()
+    limits it for the client's and the embedded scheduler's connections."""
+    from bev_energy_model.fleet.runner import DEBUG_LOG_LENGTH, connect
+
+    client, cluster = connect(workers=1)
+    try:
+        assert client.scheduler_comm.recent_message_log.maxlen == DEBUG_LOG_LENGTH
+        sched = cluster.scheduler
+        assert sched.stream_comms  # the worker's and the client's
+        assert all(
+            ws_comm.recent_message_log.maxlen == DEBUG_LOG_LENGTH
+            for ws_comm in sched.stream_comms.values()
+        )
+    finally:
+        client.close()
+        cluster.close()

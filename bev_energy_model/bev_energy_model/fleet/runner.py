@@ -22,6 +22,21 @@ from .drive import Task, empty_row, run_task
 #: how long a scheduler address may take to answer [s]
 SCHEDULER_TIMEOUT_S = 10.0
 
+#: ``distributed.admin.low-level-log-length`` for a fleet run (Dask's default: 1000)
+DEBUG_LOG_LENGTH = 16
+
+
+def limit_debug_logs() -> None:
+    """Keep Dask's developer logs short in this process.  Each connection keeps its last
+    ``distributed.admin.low-level-log-length`` messages (default 1000) for debugging, and a
+    submitted drive's message holds its pickled settings (~10 kB): the driver's memory grew with
+    the fleet up to 1,000 drives (tracemalloc, scheduler in its own process: 1.3 MB at 50
+    drives, 4.6 MB at 300, all of it those messages).  With 16 it stays flat
+    (bench/bench_fleet.py, part 4)."""
+    import dask
+
+    dask.config.set({'distributed.admin.low-level-log-length': DEBUG_LOG_LENGTH})
+
 
 class FleetError(Exception):
     """A fleet run that cannot start (one line)."""
@@ -34,6 +49,8 @@ def connect(
 ):
     """(client, cluster or None): a client of ``scheduler``, or of a new local cluster."""
     from distributed import Client, LocalCluster
+
+    limit_debug_logs()
 
     if scheduler:
         try:

@@ -74,8 +74,9 @@ over the rest (``unlogged_use_soc_std_per_h``), then the filter goes on normally
 
 filterpy
 --------
-A :class:`filterpy.kalman.ExtendedKalmanFilter` (``SocEkf.kf``) holds the state: every step reads
-``x``/``P`` from it and writes them back (so they can be inspected or set between steps; the
+A :class:`filterpy.kalman.ExtendedKalmanFilter` (``SocEkf.kf``; :mod:`.list_state`) holds the
+state: every step reads ``x``/``P`` from it and writes them back (so they can be inspected or set
+between steps; the fast back-end hands them over as lists, made arrays only when read; the
 filterpy back-end also leaves ``F, B, Q`` and the last ``S, K, y`` there).  Two back-ends:
 ``backend='filterpy'`` runs ``kf.predict`` and ``kf.update`` themselves (generic numpy; with
 consider states the Schmidt update is written in numpy, since filterpy's gain is the optimal
@@ -92,7 +93,7 @@ Module size: :class:`SocEkf` (~700 lines) stays in one module: :meth:`SocEkf.ste
 two back-ends (fast floats and filterpy), the evidence bound, the Schmidt update and the guards
 are one step's arithmetic, which must be read (and checked against the docstring above)
 together; the settings are in :mod:`.config`, the outputs in :mod:`.output`, the at-rest readings
-and persistence in :mod:`.rest`.
+and persistence in :mod:`.rest`, the list-held state in :mod:`.list_state`.
 """
 
 from __future__ import annotations
@@ -102,11 +103,11 @@ from dataclasses import fields
 import math
 from typing import Dict, List, Optional
 
-from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
 
 from ..vehicle import VehicleParams
 from .config import EkfConfig, _chi2_ppf, arrhenius
+from .list_state import _Kf
 from .output import (
     EVENT_DIVERGENCE,
     EVENT_NONE,
@@ -121,53 +122,6 @@ from .rest import RestReadings
 from .tables import SmoothedTables
 
 __all__ = ['SocEkf', 'run_ekf']
-
-
-class _Kf(ExtendedKalmanFilter):
-    """filterpy's EKF whose state the fast back-end hands over as lists (:meth:`set_lists`,
-    :meth:`lists`): ``x`` and ``P`` become arrays only when somebody reads them, so a step of
-    the fast back-end costs no numpy round trip (it was ~7 % of an offline chain's time).  The
-    arrays equal what ``np.array`` of the lists gave before (float64, x a column).  Handed-over
-    lists are never changed afterwards; the filterpy back-end uses x and P as filterpy does."""
-
-    _xl = None
-    _Pl = None
-
-    @property
-    def x(self):
-        xl = self._xl
-        if xl is not None:
-            self._xa = np.array(xl, dtype=float).reshape(len(xl), 1)
-            self._xl = None
-        return self._xa
-
-    @x.setter
-    def x(self, value):
-        self._xa = value
-        self._xl = None
-
-    @property
-    def P(self):
-        Pl = self._Pl
-        if Pl is not None:
-            self._Pa = np.array(Pl, dtype=float)
-            self._Pl = None
-        return self._Pa
-
-    @P.setter
-    def P(self, value):
-        self._Pa = value
-        self._Pl = None
-
-    def set_lists(self, x: List[float], P: List[List[float]]) -> None:
-        self._xl = x
-        self._Pl = P
-
-    def lists(self):
-        """(x, P) as lists (not to be changed in place)."""
-        x = self._xl if self._xl is not None else self._xa[:, 0].tolist()
-        P = self._Pl if self._Pl is not None else self._Pa.tolist()
-        return x, P
 
 
 class SocEkf(RestReadings):

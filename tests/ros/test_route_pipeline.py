@@ -17,27 +17,15 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from bev_energy_model.core.arrival_types import ARRIVAL_SUMMARY_FIELDS  # noqa: E402
+
 rclpy = pytest.importorskip('rclpy', reason='rclpy not importable: source env.sh')
 
 SIM = {
     'cycle_player': {'cycle': 'us06', 'rate_hz': 2.0, 'start_time_s': 5000.0},
     'pack_sim': {'voltage_noise_std_v': 0.5, 'seed': 3},
 }
-FIELDS = (
-    'progress_m',
-    'plan_length_m',
-    'distance_to_go_m',
-    'energy_to_go_wh',
-    'energy_to_go_lower_wh',
-    'energy_to_go_upper_wh',
-    'soc_now',
-    'soc_at_arrival',
-    'soc_at_arrival_lower',
-    'soc_at_arrival_upper',
-    'min_soc',
-    'probability_arrival',
-    'margin_m',
-)
+FIELDS = ARRIVAL_SUMMARY_FIELDS
 
 
 def rosbags_read(bag):

@@ -21,6 +21,8 @@ import warnings
 
 import numpy as np
 
+from bev_energy_model.core.arrival_types import ARRIVAL_SUMMARY_FIELDS
+
 
 class ReportError(Exception):
     """Input the report cannot use; the text is one line, meant for the user."""
@@ -136,25 +138,8 @@ TOPICS: Dict[str, Tuple[str, Tuple[str, ...]]] = {
     # the arrival node (bev run / bev replay --route): optional, not listed as missing
     'arrival_estimate': (
         'bev_msgs/msg/ArrivalEstimate',
-        (
-            'status',
-            'calibrated',
-            'progress_m',
-            'plan_length_m',
-            'distance_to_go_m',
-            'energy_to_go_wh',
-            'energy_to_go_lower_wh',
-            'energy_to_go_upper_wh',
-            'soc_now',
-            'soc_at_arrival',
-            'soc_at_arrival_lower',
-            'soc_at_arrival_upper',
-            'soc_at_arrival_std',
-            'min_soc',
-            'probability_arrival',
-            'margin_m',
-            'confidence',
-        ),
+        # what a summary states (core.arrival_types), and what the report's figure draws too
+        ('status', 'calibrated', *ARRIVAL_SUMMARY_FIELDS, 'soc_at_arrival_std', 'confidence'),
     ),
     # the preset's battery beside the calibrated chain (model_node, calibration apply)
     'model/open_loop/battery_state': (

@@ -243,3 +243,21 @@ def test_bad_inputs_keep_last_output():
         for f in RANGE_ESTIMATE_FIELDS
         if f != 'reference_cycle'
     )
+
+
+@pytest.mark.parametrize('forgetting_m', [80000.0, 0.0])
+def test_variance_density_memo_gives_what_computing_it_each_update_gives(forgetting_m):
+    """The batch-means variance is kept while the bins are unchanged (_var_density_of): every
+    output equals that of an estimator that computes it at each update, through a detected
+    change of driving (the history restarted) and an odometer that goes back (reset)."""
+    sim, e = _drive(['udds'] * 4 + ['us06'] * 4)
+    cfg = RangeConfig(min_soc=0.0, forgetting_m=forgetting_m)
+    memo, plain = RangeEstimator(VEH, cfg), RangeEstimator(VEH, cfg)
+    plain._var_density_of = lambda use, bins, count=-1: plain._var_density(bins())
+    n = len(sim)
+    changes = 0
+    for k in list(range(0, n, 2)) + list(range(0, n // 3, 3)):  # then the odometer goes back
+        args = (sim.time_s[k], sim.distance_m[k], e[k], max(sim.soc[k], 0.3), 1e-4)
+        assert memo.update(*args) == plain.update(*args)
+        changes = max(changes, memo.change_count)
+    assert changes >= 1 or forgetting_m == 0

@@ -252,6 +252,8 @@ class RangeEstimator:
         self._hist_e = 0.0  # forgotten sum of segment energy [Wh]
         self._hist_d = 0.0  # forgotten sum of segment distance [m]
         self._hist_bins: deque = deque()  # per-bin consumptions since the last restart
+        self._bins_version = 0  # counts every change of _bins / _hist_bins (the memo's key)
+        self._vd_memo: dict = {}  # _var_density of unchanged bins: {use: (key, value)}
         self.change_count = 0
         # battery power moment for the loss model
         self._p_prev: Optional[Tuple[float, float, float]] = None  # (time, energy, distance)
@@ -338,11 +340,14 @@ class RangeEstimator:
             self._bins.append(b)
             self._hist_bins.append(b)
             self._bin_start = (d, e)
+            self._bins_version += 1
         while self._bins and d - self._bins[0][0] > cfg.window_m:
             self._bins.popleft()
+            self._bins_version += 1
         keep = max(cfg.window_m, 3.0 * cfg.forgetting_m)
         while self._hist_bins and d - self._hist_bins[0][0] > keep:
             self._hist_bins.popleft()
+            self._bins_version += 1
 
     def _window(self, d: float):
         """(window distance [m], tapered-window consumption [Wh/km] or None)."""
@@ -380,6 +385,20 @@ class RangeEstimator:
         means = (cs[nb:] - cs[:-nb]) / nb
         return float(np.var(means, ddof=1)) * nb * cfg.bin_m / 1000.0
 
+    def _var_density_of(self, use: str, bins, count: int = -1) -> Optional[float]:
+        """:meth:`_var_density` of the bins ``bins()`` gives, computed again only when the bins
+        changed since the last call for the same ``use`` (the bins change every ``bin_m``, an
+        update comes every few metres).  ``count``: how many bins ``bins()`` selects, part of
+        the key (the history bins up to a distance: sets cut by a threshold from the same bins
+        are equal when their sizes are)."""
+        key = (self._bins_version, count)
+        hit = self._vd_memo.get(use)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        vd = self._var_density(bins())
+        self._vd_memo[use] = (key, vd)
+        return vd
+
     def _detect_change(self, d: float) -> None:
         """Restart the long history at a change of driving: the flat mean of the recent window
         differs from the history average by more than ``change_sigma`` sigma of that difference
@@ -391,26 +410,37 @@ class RangeEstimator:
         wd = self._seg_sum_d
         if cfg.forgetting_m <= 0 or wd < 0.5 * cfg.window_m or self._hist_d <= wd:
             return
-        c_w = sum(s[2] for s in segs) / (wd / 1000.0)
         L = cfg.forgetting_m  # the history before the window: remove the window's share
-        we = sum(de * math.exp(-(d - end) / L) for end, _, de in segs)
-        wdd = sum(dd * math.exp(-(d - end) / L) for end, dd, _ in segs)
+        # one pass for three sums (each summed from 0 left to right, as sum() did)
+        tot_e = we = wdd = 0.0
+        exp = math.exp
+        for end, dd, de in segs:
+            tot_e += de
+            f = exp(-(d - end) / L)
+            we += de * f
+            wdd += dd * f
+        c_w = tot_e / (wd / 1000.0)
         h_d = self._hist_d - wdd
         if h_d < cfg.min_window_m:
             return
         c_h = (self._hist_e - we) / (h_d / 1000.0)
         # noise under "no change": the variability of the history before the window
-        pre = [b for e_, b in self._hist_bins if e_ <= d - wd]
-        if len(pre) * cfg.bin_m < 3.0 * cfg.decorrelation_km * 1000.0:  # >= 3 batches
+        lim = d - wd
+        n_pre = 0
+        for e_, _b in self._hist_bins:
+            if e_ <= lim:
+                n_pre += 1
+        if n_pre * cfg.bin_m < 3.0 * cfg.decorrelation_km * 1000.0:  # >= 3 batches
             return
-        vd = self._var_density(pre)
+        vd = self._var_density_of(
+            'pre', lambda: [b for e_, b in self._hist_bins if e_ <= lim], n_pre
+        )
         if vd is None:
             return
         sig = max(math.sqrt(vd / (wd / 1000.0) + vd / (h_d / 1000.0)), cfg.min_rel_spread * c_h)
         if abs(c_w - c_h) <= cfg.change_sigma * sig:
             return
         # most likely change point inside the window (keep >= min_window_m after it)
-        tot_e = sum(s[2] for s in segs)
         best, best_j = -1.0, 0
         ce = cd = 0.0
         for j, (_, dd, de) in enumerate(segs):
@@ -431,6 +461,7 @@ class RangeEstimator:
             self._hist_d = self._hist_d * f + dd
         d_start = d - self._hist_d
         self._hist_bins = deque(b for b in self._hist_bins if b[0] - cfg.bin_m >= d_start)
+        self._bins_version += 1
         self.change_count += 1
 
     def _capacity(
@@ -525,11 +556,10 @@ class RangeEstimator:
             hd = self._hist_d
             c_hist = self._hist_e / (hd / 1000.0) if hd > 0 else c_mod
             full = min(cfg.window_m, cfg.forgetting_m)
-            bins = [b for _, b in self._hist_bins]
+            vd_data = self._var_density_of('hist', lambda: [b for _, b in self._hist_bins])
         else:
             hd, c_hist, full = wd, c_win, cfg.window_m
-            bins = [b for _, b in self._bins]
-        vd_data = self._var_density(bins)
+            vd_data = self._var_density_of('window', lambda: [b for _, b in self._bins])
         # too little history for its own spread: the model's relative spread (see the module doc)
         vd_h = vd_data if vd_data is not None else var_mod * cfg.decorrelation_km
         var_h = vd_h / (hd / 1000.0) if hd > 0 else math.inf  # the history mean's error

@@ -104,6 +104,10 @@ if [ "$(cat "$STAMPS/build" 2>/dev/null)" != "$want" ] || [ ! -f "$WS/install/se
   # clone). The Python package is rebuilt from scratch (a few seconds); bev_msgs is kept.
   rm -rf "$WS/build/bev_energy_model" "$WS/install/bev_energy_model"
   colcon_build colcon-build.txt --base-paths src
+  # compile the EKF's and the model's steps once: numba caches them beside the installed
+  # modules, so no node, test or fleet worker pays the ~5 s compilation (core/jit.py)
+  PYTHONPATH="$(echo "$WS"/install/bev_energy_model/lib/python3*/site-packages)${PYTHONPATH:+:$PYTHONPATH}" \
+    "$VENV/bin/python" -c 'from bev_energy_model.core.jit import main; main()' | sed 's/^/setup: /'
   echo "$want" > "$STAMPS/build"
 else
   log "workspace up to date"

@@ -15,6 +15,7 @@ from ..model import (
     LIMIT_MOTOR_TORQUE,
     LIMIT_REGEN,
 )
+from ..model import kernel as _mk
 from ..tables import Map2D, Table1D
 from ..vehicle import VehicleParams
 
@@ -63,6 +64,8 @@ class ChainGain:
             self.ecurve = Table1D(
                 vehicle.motor_curve_power_fraction, vehicle.motor_curve_efficiency
             )
+        self._k = _mk.load_gain()  # the compiled gain (the same numbers), where it can
+        self._kargs = _mk.pack_gain(self) if self._k is not None else None
 
     def _pe(self, w: float, T: float) -> float:
         pm = T * w
@@ -85,6 +88,8 @@ class ChainGain:
         """Gain of one row (motor speed, motor torque, wheel power demand, mode, limits)."""
         if mode == 0 or (limits & CLAMP_BITS) or not w > 0.0:
             return 0.0
+        if self._k is not None:
+            return self._k(*self._kargs, w, T, pwd)
         h = self.h
         dm = (self._pe(w, T + h) - self._pe(w, T - h)) / (2.0 * h * w)
         return dm / self.egb if pwd >= 0.0 else dm * self.egb

@@ -121,7 +121,9 @@ class EkfConfig:
     convergence_soc_std: float = 0.02  # STATUS_CONVERGING while sqrt(P_soc) is above [1]
     no_measurement_timeout_s: float = 2.0  # STATUS_NO_MEASUREMENT after this long without a
     #                                      voltage [s]
-    backend: str = 'fast'  # 'fast' (float algebra) or 'filterpy' (kf.predict/update)
+    backend: str = 'fast'  # 'fast': float algebra, compiled (.kernel) where numba is there and
+    #                        the configuration is one it covers; 'lists': the float algebra
+    #                        in Python always (the same numbers); 'filterpy': kf.predict/update
     # --- battery temperature (step(..., temperature_c=)) ------------------------------------
     r_activation_k: float = 0.0  # Arrhenius E_a/R of R0 (and R1, R2 unless rc_activation_k)
     #                                      [K]: exp(E (1/T - 1/T_ref)); 0 = no correction
@@ -218,8 +220,8 @@ class EkfConfig:
             )
         if self.adaptive_r_window < 0:
             raise ValueError('EkfConfig.adaptive_r_window must be >= 0')
-        if self.backend not in ('fast', 'filterpy'):
-            raise ValueError("EkfConfig.backend must be 'fast' or 'filterpy'")
+        if self.backend not in ('fast', 'lists', 'filterpy'):
+            raise ValueError("EkfConfig.backend must be 'fast', 'lists' or 'filterpy'")
         if not self.soc_min < self.soc_max:
             raise ValueError('EkfConfig.soc_min must be < soc_max')
         if not self.identified_temperature_min_c <= self.identified_temperature_max_c:

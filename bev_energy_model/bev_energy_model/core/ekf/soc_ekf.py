@@ -80,8 +80,10 @@ between steps; the fast back-end hands them over as lists, made arrays only when
 filterpy back-end also leaves ``F, B, Q`` and the last ``S, K, y`` there).  Two back-ends:
 ``backend='filterpy'`` runs ``kf.predict`` and ``kf.update`` themselves (generic numpy; with
 consider states the Schmidt update is written in numpy, since filterpy's gain is the optimal
-one); ``backend='fast'`` (default) does the same arithmetic in plain floats (a few tens of us).
-tests/core/test_ekf.py checks that both agree to 1e-12.
+one); ``backend='fast'`` (default) does the same arithmetic in plain floats (a few tens of us),
+compiled by numba where it can (:mod:`.kernel`, :mod:`.compiled_step`: ~1 us, the same numbers
+to the last bit, tests/core/test_ekf_kernel.py; ``backend='lists'`` keeps it in Python).
+tests/core/test_ekf.py checks that the float and filterpy back-ends agree to 1e-12.
 
 Around the filter: inputs are checked (non-finite ``dt``/current/voltage rejected and counted),
 the innovation is gated with its NIS (chi-square 1 dof), ``P`` is symmetrised and repaired
@@ -93,7 +95,8 @@ Module size: :class:`SocEkf` (~700 lines) stays in one module: :meth:`SocEkf.ste
 two back-ends (fast floats and filterpy), the evidence bound, the Schmidt update and the guards
 are one step's arithmetic, which must be read (and checked against the docstring above)
 together; the settings are in :mod:`.config`, the outputs in :mod:`.output`, the at-rest readings
-and persistence in :mod:`.rest`, the list-held state in :mod:`.list_state`.
+and persistence in :mod:`.rest`, the list-held state in :mod:`.list_state`, the compiled step in
+:mod:`.kernel` and :mod:`.compiled_step`.
 """
 
 from __future__ import annotations
@@ -106,6 +109,8 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from ..vehicle import VehicleParams
+from . import kernel as _kernel
+from .compiled_step import CompiledStep
 from .config import EkfConfig, _chi2_ppf, arrhenius
 from .list_state import _Kf
 from .output import (
@@ -124,7 +129,7 @@ from .tables import SmoothedTables
 __all__ = ['SocEkf', 'run_ekf']
 
 
-class SocEkf(RestReadings):
+class SocEkf(RestReadings, CompiledStep):
     """Streaming SOC EKF.  ``step(dt_s, current_a, voltage_v=None, current_measured=True,
     temperature_c=None)``; ``soc0=None`` cold-starts from the first voltage."""
 
@@ -182,6 +187,7 @@ class SocEkf(RestReadings):
         self._div_hi = _chi2_ppf(p, N) / N
         self._div_lo = _chi2_ppf(1.0 - p, N) / N
         self.kf = _Kf(dim_x=n, dim_z=1, dim_u=1)
+        self._setup_compiled()  # .kernel: the compiled step, where it can be used
         self._set_temperature(None)
         self.reset(soc0, v_rc0)
 
@@ -280,6 +286,8 @@ class SocEkf(RestReadings):
         self._sb = cfg.model_error_std_v * fb * widen
         self._sc = cfg.voltage_corr_std_v * fb * widen
         self._t_raw = temperature_c
+        if self._jit is not None:
+            _kernel.pack_params(self, self._kfp)
 
     def temperature_factor(self, temperature_c: Optional[float]) -> float:
         """Arrhenius factor on R0 for a battery temperature [degC] (None / non-finite /
@@ -580,6 +588,8 @@ class SocEkf(RestReadings):
             self._in_use_after_rest(I)  # not at rest: no at-rest reading (see resume)
         elif z is not None and (self._cold_pending or self._rest_pending):
             return self._at_rest_reading(dt, I, z, measured)
+        if self._jit is not None:
+            return self._step_compiled(dt, I, z, measured)
         # ---------------- predict
         d, f, u, Q = self._process(dt, I, measured)
         ic = self._ic
@@ -788,26 +798,53 @@ class SocEkf(RestReadings):
                 + cfg.voltage_model_std_v**2
             )
             nis = 0.0
+        ir, ic, i2, ih, ib = self._ir, self._ic, self._i2, self._ih, self._ib
         soc = x[0]
+        r0t, _ = self._r0_table(soc, self._last_current)
+        return self._output_from(
+            soc,
+            P[0][0],
+            x[1],
+            P[1][1],
+            r0t,
+            x[ir] if ir >= 0 else None,
+            P[ir][ir] if ir >= 0 else 0.0,
+            x[ic] if ic >= 0 else None,
+            P[ic][ic] if ic >= 0 else 0.0,
+            x[i2] if i2 >= 0 else 0.0,
+            x[ih] if ih >= 0 else 0.0,
+            P[ib][ib] if ib >= 0 else 0.0,
+            y,
+            S,
+            nis,
+            accepted,
+            event,
+            weight,
+        )
+
+    def _output_from(
+        self, soc, soc_var, x1, p11, r0t, s, p_ss, c, p_cc, x2, xh, p_bb, y, S, nis, accepted,
+        event, weight,
+    ) -> EkfOutput:  # fmt: skip
+        """The EkfOutput of a state: SOC and its variance, v1 and its variance, the R0 table
+        value at the SOC, the R0 scale and inverse capacity scale (None: not estimated) with
+        their variances, v2, h, var(b) (0 where absent), the update's numbers."""
+        cfg = self.cfg
         I = self._last_current
-        r0t, _ = self._r0_table(soc, I)
-        if self._ir >= 0:
-            s = x[self._ir]
+        if s is not None:
             r0 = s * r0t
-            r0_var = r0t * r0t * P[self._ir][self._ir]
+            r0_var = r0t * r0t * p_ss
         else:
             s = 1.0
             r0 = r0t
             r0_var = 0.0
-        if self._ic >= 0:
-            c = x[self._ic]
+        if c is not None:
             cap = self._q_nom / c
             dd = self._q_nom / (c * c)
-            cap_var = dd * dd * P[self._ic][self._ic]
+            cap_var = dd * dd * p_cc
         else:
             cap = self._q_nom
             cap_var = 0.0
-        soc_var = P[0][0]
         reinit = event != EVENT_NONE
         if reinit:
             status = STATUS_REINITIALISED
@@ -822,8 +859,8 @@ class SocEkf(RestReadings):
         out = EkfOutput(
             soc=float(soc),
             soc_variance=float(soc_var),
-            rc_voltage_v=float(x[1]),
-            rc_voltage_variance_v2=float(P[1][1]),
+            rc_voltage_v=float(x1),
+            rc_voltage_variance_v2=float(p11),
             capacity_estimated=self._ic >= 0,
             capacity_ah=float(cap),
             capacity_variance_ah2=float(cap_var),
@@ -845,9 +882,9 @@ class SocEkf(RestReadings):
             invalid_count=self.invalid_count,
             nis_window_mean=float(self._nis_sum / len(buf)) if buf else 0.0,
             event=event,
-            rc2_voltage_v=float(x[self._i2]) if self._i2 >= 0 else 0.0,
-            hysteresis_voltage_v=float(self._hv * x[self._ih]) if self._ih >= 0 else 0.0,
-            model_error_std_v=math.sqrt(max(P[self._ib][self._ib], 0.0)) if self._ib >= 0 else 0.0,
+            rc2_voltage_v=float(x2) if self._i2 >= 0 else 0.0,
+            hysteresis_voltage_v=float(self._hv * xh) if self._ih >= 0 else 0.0,
+            model_error_std_v=math.sqrt(max(p_bb, 0.0)) if self._ib >= 0 else 0.0,
             update_weight=float(weight),
         )
         self._last = out

@@ -4,12 +4,16 @@
 :func:`_scalar_step` is the reference implementation of the equations of the package docstring
 (wheels -> gearbox -> motor -> battery, then back to the wheels when a limit binds); the
 vectorized path (``vectorized.py``) computes the same numbers for whole arrays and falls back to
-looping over this function.  No numpy in the step: a step costs a few microseconds.
+looping over this function.  No numpy in the step: a few microseconds (~1 us compiled).
 
 The step's values come back as a tuple in SIM_FIELDS order (StepResult's first fields).  The
 running totals (CUMULATIVE_FIELDS) are added inside the step from its named local powers, at
 the ``_C_*`` positions taken from the field table at import time - nothing is read back from
 the tuple by position.
+
+:class:`StreamingModel` runs the same step compiled (:mod:`.kernel`, numba; the same numbers to
+the last bit) where it can; :func:`_scalar_step` stays the reference and the vectorized path's
+loop.
 """
 
 from __future__ import annotations
@@ -17,8 +21,11 @@ from __future__ import annotations
 import math
 from typing import Optional
 
+import numpy as np
+
 from ..inputs import DEFAULT_LIMITS, InputError, InputLimits, check_sample
 from ..vehicle import VehicleParams
+from . import kernel as _kernel
 from .fields import (
     CUMULATIVE_FIELDS,
     LIMIT_BATTERY_CURRENT,
@@ -77,6 +84,9 @@ class StreamingModel:
         self.vehicle = vehicle
         self.limits = limits
         self._P = _Prep(vehicle)
+        self._k = _kernel.load_kernel()  # the compiled step (None: _scalar_step in Python)
+        self._kargs = _kernel.pack(self._P) if self._k is not None else None
+        self._kout = np.zeros(_kernel.N_OUT)
         self.reset(soc0)
 
     def reset(self, soc0: Optional[float] = None) -> None:
@@ -91,7 +101,8 @@ class StreamingModel:
         self._t = None
         self._v = 0.0
         self._dist = 0.0
-        self._cum = [0.0] * len(CUMULATIVE_FIELDS)
+        n = len(CUMULATIVE_FIELDS)
+        self._cum = np.zeros(n) if self._k is not None else [0.0] * n
 
     def restart_clock(self) -> None:
         """Restart the time base and keep the state (SOC, RC voltage, distance, totals): the next
@@ -110,6 +121,8 @@ class StreamingModel:
             self._q = 0.0
         self.vehicle = vehicle
         self._P = P
+        if self._k is not None:
+            self._kargs = _kernel.pack(P)
 
     @property
     def soc(self) -> float:
@@ -155,6 +168,23 @@ class StreamingModel:
             x = P.rlim(tb)
             if x < preg:
                 preg = x
+        if self._k is not None:
+            o = self._kout
+            self._k(
+                *self._kargs, self._v, v1, dt, th, aux, self._soc, self._vrc, self._q, t,
+                self._dist, self.soc0, preg, self._cum, o,
+            )  # fmt: skip
+            vals = o.tolist()
+            vals[_kernel.MODE_INDEX] = int(vals[_kernel.MODE_INDEX])
+            vals[_kernel.LIMITS_INDEX] = int(vals[_kernel.LIMITS_INDEX])
+            self._t = t
+            self._v = v1
+            self._soc = vals[_kernel.N_VALS]
+            self._vrc = vals[_kernel.N_VALS + 1]
+            self._q = vals[_kernel.N_VALS + 2]
+            self._dist = vals[_kernel.N_VALS + 3]
+            del vals[_kernel.N_VALS :]
+            return StepResult(*vals, *self._cum.tolist())
         row = _scalar_step(
             P,
             self._v,

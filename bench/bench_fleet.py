@@ -5,7 +5,7 @@ memory against the fleet size, and the same drives through bev replay (rclpy) fo
 
 1. per core: the longest shared trips concatenated into a 1-hour 10 Hz drive (a trip file as
    ``bev import-tum`` would read it: the stamps continued), decoded and run through core.chain
-   in this process; real-time factor and cProfile's split of the time (decode, model step,
+   in this process (best of 3 runs); real-time factor and cProfile's split of the time (model step,
    online calibration, calibrated chain, EKF, range, the rest).
 2. scaling: the 26 shared trips (../shared/data/tum_i3) plus a synthetic fleet (bags built from
    the shipped cycles, 1 Hz, vehicles varied: the three presets at masses 1100..1800 kg, a
@@ -80,6 +80,12 @@ def one_hour_drive():
     )  # fmt: skip
 
 
+def _jit_status() -> str:
+    from bev_energy_model.core.jit import status
+
+    return ', '.join(f'{k} {v}' for k, v in status().items())
+
+
 def per_core():
     from bev_energy_model.bag.tum_import import replay_parameters
     from bev_energy_model.core.chain import run_chain
@@ -89,20 +95,31 @@ def per_core():
     drive = one_hour_drive()
     dur = drive.drive_t[-1] - drive.drive_t[0]
     # decoding: the per-trip cost measured on the longest trip, scaled to one hour
+    # (each the best of 3 runs, as timeit reports: the machine's own noise - another VM on the
+    # host - only ever adds time; the three runs are printed)
     big = max(TUM.glob('Trip*.csv'), key=lambda p: p.stat().st_size)
-    t0 = time.perf_counter()
-    d_big, _ = load_drive(str(big))
-    dec = (time.perf_counter() - t0) * 3600.0 / (d_big.drive_t[-1] - d_big.drive_t[0])
-    run_chain(drive, settings)  # warm (reference-cycle caches)
-    t0 = time.perf_counter()
-    run_chain(drive, settings)
-    chain = time.perf_counter() - t0
+    decs = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        d_big, _ = load_drive(str(big))
+        decs.append((time.perf_counter() - t0) * 3600.0 / (d_big.drive_t[-1] - d_big.drive_t[0]))
+    dec = min(decs)
+    run_chain(drive, settings)  # warm (reference-cycle caches, the compiled steps loaded)
+    chains = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        run_chain(drive, settings)
+        chains.append(time.perf_counter() - t0)
+    chain = min(chains)
     print(f'1. per core: a {dur / 3600:.2f} h 10 Hz drive ({len(drive.drive_t)} samples, '
           f'{len(drive.meas_t)} measurements)')  # fmt: skip
     print(
         f'   decode (trip file, per hour) {dec:.3f} s, chain {chain:.3f} s, total '
         f'{dec + chain:.3f} s -> {dur / (dec + chain):.0f}x real time (target 2000x: < 1.8 s)'
     )
+    runs = ', '.join(f'{x:.3f}' for x in decs), ', '.join(f'{x:.3f}' for x in chains)
+    print(f'   (best of 3; decode runs {runs[0]} s, chain runs {runs[1]} s; compiled steps: '
+          f'{_jit_status()})')  # fmt: skip
     prof = cProfile.Profile()
     prof.enable()
     run_chain(drive, settings)

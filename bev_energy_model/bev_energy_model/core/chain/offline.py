@@ -173,35 +173,53 @@ def run_chain(
     )
     i = j = 0
     cal_on = model.cal is not None
+    # the loop's counters and bound methods as locals (the same calls, in the same order)
+    samples = accepted = 0
+    first_t = last_t = math.nan
+    last_out = None
+    sample = model.sample
+    measurement = model.measurement
+    if ekf is not None:
+        ekf_model_current, ekf_drive, ekf_measurement = (
+            ekf.model_current,
+            ekf.drive,
+            ekf.measurement,
+        )
     for kind in drive.feed_order().tolist():
         if kind == 0:
             t = dt_[i]
             a = ax[i]
-            out = model.sample(t, sp[i], gr[i], None if a != a else a, t)
-            res.samples += 1
+            out = sample(t, sp[i], gr[i], None if a != a else a, t)
+            samples += 1
             i += 1
             if out is not None:
-                if res.accepted == 0:
-                    res.first_t = t
-                res.accepted += 1
-                res.last_t = t
-                res.last_row = out.out
-                res.last_open_loop = out.open_loop
+                if accepted == 0:
+                    first_t = t
+                accepted += 1
+                last_t = t
+                last_out = out
                 if ekf is not None:
-                    ekf.model_current(t, out.out.battery_current_a, t)
+                    ekf_model_current(t, out.out.battery_current_a, t)
                 if out.windows:
                     windows(out.windows)
             if ekf is not None:
-                ekf.drive(t, sp[i - 1])
+                ekf_drive(t, sp[i - 1])
         else:
             t = mt[j]
             if cal_on:
-                ws = model.measurement(t, mv[j], mi[j])
+                ws = measurement(t, mv[j], mi[j])
                 if ws:
                     windows(ws)
             if ekf is not None:
-                ekf.measurement(t, mi[j], mv[j], mtemp[j], t)
+                ekf_measurement(t, mi[j], mv[j], mtemp[j], t)
             j += 1
+    res.samples = samples
+    res.accepted = accepted
+    res.first_t = first_t
+    res.last_t = last_t
+    if last_out is not None:
+        res.last_row = last_out.out
+        res.last_open_loop = last_out.open_loop
     res.measurements = j
     if ekf is not None:
         ekf.flush_ranges_final()

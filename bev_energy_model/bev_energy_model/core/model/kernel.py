@@ -11,8 +11,8 @@ the battery tables on their union SOC grid (rows: grid, 1 / segment width, OCV, 
 R0 charge), ``mx``/``my``/``mz`` the motor map's axes (rows: breakpoints, 1 / widths) and values
 (the loss map, else the efficiency map), ``cv`` the efficiency curve (rows: breakpoints,
 1 / widths, values); the step's inputs as :func:`~.streaming._scalar_step` takes them; ``cum``
-the running totals (updated in place); ``out`` the step's values in SIM_FIELDS order, then soc,
-v_rc, charge, distance.
+the running totals (updated in place); ``out`` the step's values in SIM_FIELDS order and the
+running totals (a StepResult's fields), then soc, v_rc, charge, distance.
 """
 
 from __future__ import annotations
@@ -47,7 +47,11 @@ __all__ = ['load_kernel', 'load_gain', 'pack', 'pack_gain', 'N_VALS', 'N_OUT']
 ) = range(29)  # fmt: skip
 
 N_VALS = len(SIM_FIELDS)
-N_OUT = N_VALS + 4
+N_CUM = len(CUMULATIVE_FIELDS)
+#: out: the step's values (SIM_FIELDS), the running totals (CUMULATIVE_FIELDS) - a StepResult's
+#: fields in order - then the state: soc, v_rc, charge, distance
+N_ROW = N_VALS + N_CUM
+N_OUT = N_ROW + 4
 MODE_INDEX = SIM_FIELDS.index('mode')
 LIMITS_INDEX = SIM_FIELDS.index('limits')
 
@@ -401,10 +405,12 @@ def _step(fp, gt, mx, my, mz, cv, v0, v1, dt, th, aux, soc_prev, vrc, q, t, dist
     )  # fmt: skip
     for j in range(len(vals)):
         out[j] = vals[j]
-    out[N_VALS] = soc
-    out[N_VALS + 1] = vrc_new
-    out[N_VALS + 2] = q
-    out[N_VALS + 3] = dist
+    for j in range(N_CUM):
+        out[N_VALS + j] = cum[j]
+    out[N_ROW] = soc
+    out[N_ROW + 1] = vrc_new
+    out[N_ROW + 2] = q
+    out[N_ROW + 3] = dist
 
 
 # the chain's gain dP_battery / dP_wheel (core.calibration.ChainGain): constants G_*
@@ -502,7 +508,7 @@ def _try_once(kernel, gain) -> None:
     out = np.zeros(N_OUT)
     args = pack(P)
     kernel(*args, 10.0, 11.0, 0.1, 0.0, 300.0, 0.8, 0.0, 0.0, 1.0, 0.0, 0.8, P.Preg, cum, out)
-    if not (math.isfinite(out[N_VALS]) and out[SIM_FIELDS.index('battery_power_w')] > 0.0):
+    if not (math.isfinite(out[N_ROW]) and out[SIM_FIELDS.index('battery_power_w')] > 0.0):
         raise RuntimeError('the compiled model step failed its self-check')
     from ..calibration.chain import ChainGain
 

@@ -60,6 +60,9 @@ _C_AUX = _CUM['aux_wh']
 _C_SHORTFALL = _CUM['shortfall_wh']
 del _CUM
 
+_MODE, _LIMITS, _ROW = _kernel.MODE_INDEX, _kernel.LIMITS_INDEX, _kernel.N_ROW
+_new_tuple = tuple.__new__
+
 #: regen clipped above the maximum motor speed (no torque available at all)
 _REGEN_OVERSPEED = LIMIT_REGEN | LIMIT_MOTOR_SPEED
 
@@ -174,17 +177,14 @@ class StreamingModel:
                 *self._kargs, self._v, v1, dt, th, aux, self._soc, self._vrc, self._q, t,
                 self._dist, self.soc0, preg, self._cum, o,
             )  # fmt: skip
-            vals = o.tolist()
-            vals[_kernel.MODE_INDEX] = int(vals[_kernel.MODE_INDEX])
-            vals[_kernel.LIMITS_INDEX] = int(vals[_kernel.LIMITS_INDEX])
+            r = o.tolist()  # the StepResult's fields, then the state
+            r[_MODE] = int(r[_MODE])
+            r[_LIMITS] = int(r[_LIMITS])
             self._t = t
             self._v = v1
-            self._soc = vals[_kernel.N_VALS]
-            self._vrc = vals[_kernel.N_VALS + 1]
-            self._q = vals[_kernel.N_VALS + 2]
-            self._dist = vals[_kernel.N_VALS + 3]
-            del vals[_kernel.N_VALS :]
-            return StepResult(*vals, *self._cum.tolist())
+            self._soc, self._vrc, self._q, self._dist = r[_ROW:]
+            del r[_ROW:]
+            return _new_tuple(StepResult, r)  # = StepResult(*r), without the 49 arguments
         row = _scalar_step(
             P,
             self._v,

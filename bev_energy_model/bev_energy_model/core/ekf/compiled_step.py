@@ -51,7 +51,9 @@ class CompiledStep:
             x, P, self._ktab, self._kip, self._kfp, dt, I, z if has_z else 0.0, has_z,
             measured, H, PHt, K, L, o,
         )  # fmt: skip
-        y, S, nis, accepted, weight = o[0], o[1], o[2], o[3] != 0.0, o[4]
+        (y, S, nis, acc, weight, chol_failed, nonfinite, r0t, soc, p_soc, v1, p_v1, s_r0, p_s_r0,
+         c, p_c, v2, h, p_b) = o.tolist()  # fmt: skip
+        accepted = acc != 0.0
         reinit = False
         event = EVENT_NONE
         if has_z:
@@ -63,9 +65,9 @@ class CompiledStep:
             reinit = self._divergence(nis)
         else:
             self._since_voltage_s += dt
-        if reinit or o[_kernel.O_CHOL_FAILED] != 0.0 or o[_kernel.O_NONFINITE] != 0.0:
+        if reinit or chol_failed != 0.0 or nonfinite != 0.0:
             xl, Pl = x.tolist(), P.tolist()
-            if o[_kernel.O_CHOL_FAILED] != 0.0:
+            if chol_failed != 0.0:
                 Pl, _ = self._repair(Pl, False)
             if reinit:
                 xl, Pl = self._reinit(xl, Pl, z, I)
@@ -73,24 +75,10 @@ class CompiledStep:
             xl, Pl = self._guard(xl, Pl)
             self.kf.set_lists(xl, Pl)
             return self._output(xl, y if has_z else 0.0, S, nis, accepted, event, Pl, weight)
-        ir, ic = self._ir, self._ic
         return self._output_from(
-            float(x[0]),
-            float(P[0, 0]),
-            float(x[1]),
-            float(P[1, 1]),
-            float(o[_kernel.O_R0T]),
-            float(x[ir]) if ir >= 0 else None,
-            float(P[ir, ir]) if ir >= 0 else 0.0,
-            float(x[ic]) if ic >= 0 else None,
-            float(P[ic, ic]) if ic >= 0 else 0.0,
-            float(x[self._i2]) if self._i2 >= 0 else 0.0,
-            float(x[self._ih]) if self._ih >= 0 else 0.0,
-            float(P[self._ib, self._ib]) if self._ib >= 0 else 0.0,
-            float(y) if has_z else 0.0,
-            float(S),
-            float(nis),
-            accepted,
-            event,
-            float(weight),
-        )
+            soc, p_soc, v1, p_v1, r0t,
+            s_r0 if self._ir >= 0 else None, p_s_r0,
+            c if self._ic >= 0 else None, p_c,
+            v2, h, p_b,
+            y if has_z else 0.0, S, nis, accepted, event, weight,
+        )  # fmt: skip

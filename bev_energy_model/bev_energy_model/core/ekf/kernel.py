@@ -88,8 +88,20 @@ __all__ = ['load_kernel', 'pack_tables', 'pack_params']
     O_CHOL_FAILED,
     O_NONFINITE,
     O_R0T,
+    # the final state's values an EkfOutput carries (0 where a state is absent)
+    O_SOC,
+    O_P_SOC,
+    O_V1,
+    O_P_V1,
+    O_S_R0,
+    O_P_S_R0,
+    O_C,
+    O_P_C,
+    O_V2,
+    O_H,
+    O_P_B,
     N_OUT,
-) = range(9)
+) = range(20)
 
 
 def pack_tables(tab) -> np.ndarray:
@@ -397,6 +409,17 @@ def _step(x, P, tab, ip, fp, dt, current, z, has_z, measured, H, PHt, K, L, out)
     out[O_WEIGHT] = weight
     out[O_CHOL_FAILED] = failed
     out[O_NONFINITE] = nonfinite
+    out[O_SOC] = x[0]
+    out[O_P_SOC] = P[0, 0]
+    out[O_V1] = x[1]
+    out[O_P_V1] = P[1, 1]
+    out[O_S_R0] = x[ir] if ir >= 0 else 0.0
+    out[O_P_S_R0] = P[ir, ir] if ir >= 0 else 0.0
+    out[O_C] = x[ic] if ic >= 0 else 0.0
+    out[O_P_C] = P[ic, ic] if ic >= 0 else 0.0
+    out[O_V2] = x[i2] if i2 >= 0 else 0.0
+    out[O_H] = x[ih] if ih >= 0 else 0.0
+    out[O_P_B] = P[ib, ib] if ib >= 0 else 0.0
 
 
 def _add_q(P, fp, ip, dt, var_i, kc, bias_rate, b, a2, b2, phi, q01):

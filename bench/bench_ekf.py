@@ -6,7 +6,8 @@
 Targets: one predict+update (SocEkf.step, default config: state [soc, vrc, R0 scale]) < 100 us;
 a 1-hour 10 Hz log (36,000 steps) re-estimated offline with run_ekf < 4 s.  Also printed as a
 ratio against a baseline in the same process: the same filter on filterpy's generic numpy
-predict/update (EkfConfig(backend='filterpy')).  The real pack's calibration
+predict/update (EkfConfig(backend='filterpy')); 'fast' is the compiled step where numba is there
+('in Python': the same arithmetic uncompiled, backend='lists').  The real pack's calibration
 (config_for_vehicle('tum_i3_battery_identified'): [soc, v1, R0, v2, b] with the Schmidt update,
 correlated noise and the temperature terms, a battery temperature given every step) is timed
 the same way.
@@ -64,20 +65,25 @@ def main():
         ('[soc, vrc, R0, 1/Q]', dict(estimate_capacity=True)),
     ):
         fast = per_step_us(veh, EkfConfig(**kw), I, V)
+        lists = per_step_us(veh, EkfConfig(backend='lists', **kw), I, V, n=5000, blocks=5)
         base = per_step_us(veh, EkfConfig(backend='filterpy', **kw), I, V, n=5000, blocks=5)
         print(
-            f'  {label:26s} fast {fast:6.1f} us   filterpy back-end {base:6.1f} us   '
-            f'ratio {fast / base:.2f}'
+            f'  {label:26s} fast {fast:6.1f} us   (in Python {lists:5.1f} us)   filterpy '
+            f'back-end {base:6.1f} us   ratio {fast / base:.2f}'
             f'   (target < 100 us: {"met" if fast < 100 else "MISSED"})'
         )
     real = load_vehicle('tum_i3_battery_identified')
     rcfg = config_for_vehicle(real)
     fast = per_step_us(real, rcfg, I, V, temperature_c=8.0)
+    lists = per_step_us(
+        real, replace(rcfg, backend='lists'), I, V, n=5000, blocks=5, temperature_c=8.0
+    )
     base = per_step_us(
         real, replace(rcfg, backend='filterpy'), I, V, n=5000, blocks=5, temperature_c=8.0
     )
     print(
-        f'  {"real-pack calibration":26s} fast {fast:6.1f} us   filterpy back-end {base:6.1f} us '
+        f'  {"real-pack calibration":26s} fast {fast:6.1f} us   (in Python {lists:5.1f} us)   '
+        f'filterpy back-end {base:6.1f} us '
         f'ratio {fast / base:.2f}   (state {list(SocEkf(real, rcfg).state_names)}; target '
         f'< 100 us: {"met" if fast < 100 else "MISSED"})'
     )

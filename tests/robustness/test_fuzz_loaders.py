@@ -3,7 +3,9 @@ bytes, truncations and mutations of real small files, raise only their documente
 (BagError; CycleError / PresetError / ValueError subclasses) and never hang (deadline per
 example)."""
 
+import atexit
 from pathlib import Path
+import shutil
 import tempfile
 
 from hypothesis import HealthCheck, given, settings
@@ -84,7 +86,8 @@ def _write(tmp: Path, name: str, data: bytes) -> Path:
     return p
 
 
-_TMP = Path(tempfile.mkdtemp(prefix='bev_fuzz_'))
+_TMP = Path(tempfile.mkdtemp(prefix='bev_fuzz_'))  # module level: hypothesis reuses it
+atexit.register(shutil.rmtree, _TMP, True)  # (each run left one in /tmp: 81 here)
 
 
 @FUZZ

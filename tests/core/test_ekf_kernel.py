@@ -140,3 +140,34 @@ def test_configurations_the_kernel_does_not_cover_run_the_float_back_end():
         EkfConfig(backend='filterpy'),
     ):
         assert SocEkf(VEH if cfg.model_error_std_v == 0 else REAL, cfg, soc0=0.5)._jit is None
+
+
+def test_model_current_steps_of_a_converged_filter(drive):
+    """Unmeasured steps with a small covariance, where R's model-current term decides S
+    (libm's pow(v, 2) is off by one ulp for ~0.1 % of values: both paths square by v * v)."""
+    dts, cur, volt = drive
+    a, b = _pair(VEH, EkfConfig(), 0.6)
+    for f in (a, b):
+        f.kf.P = np.diag([1e-6, 1e-4, 1e-4])
+    for k in range(len(dts)):
+        measured = k % 3 == 0
+        _same(
+            a.step(dts[k], cur[k], volt[k], measured), b.step(dts[k], cur[k], volt[k], measured), k
+        )
+    _state_same(a, b)
+
+
+def test_signed_zeros_of_the_covariance_are_kept_as_python_keeps_them():
+    """dt = 0 makes Q's off-diagonal -0.0; a P entry of -0.0 then stays -0.0 (as d d p + q)."""
+    a, b = _pair(VEH, EkfConfig(), 0.6)
+    for f in (a, b):
+        P = f.kf.P
+        P[0, 1] = P[1, 0] = -0.0
+        f.step(0.0, 10.0, None)
+    assert a.kf.P.tobytes() == b.kf.P.tobytes()
+    assert a.export_state(1.0)['P'] == b.export_state(1.0)['P']
+
+
+def test_a_negative_eigenvalue_floor_is_refused():
+    with pytest.raises(ValueError, match='p_eig_floor'):
+        EkfConfig(p_eig_floor=-1e-9)

@@ -118,3 +118,20 @@ def test_compiled_chain_gain_equals_python(name):
         lim = int(rng.choice([0, 0, 0, 1, 8, 64]))
         ga, gb = a(w, T, pwd, mode, lim), b(w, T, pwd, mode, lim)
         assert ga == gb and type(ga) is type(gb)
+
+
+def test_integer_vehicle_parameters_give_floats_on_both_paths(drive):
+    """A preset may give integers (aux 500 W, a regen power): the prepared step takes floats, so
+    both paths give the same floats (and the compiled step needs no other specialisation)."""
+    t, v, g, aux, _ = drive
+    veh = replace(BASE, aux_power_w=500, regen_max_power_w=40000, mass_kg=1300)
+    a, b = _pair(veh, 0.8)
+    for k in range(1500):
+        ra, rb = a.step(t[k], v[k], g[k]), b.step(t[k], v[k], g[k])
+        _same(ra, rb, k)
+    assert type(ra.aux_power_w) is float
+    assert len(mk.load_kernel().signatures) == 1
+
+
+def test_the_constants_compiled_in_are_those_of_fields_and_prep():
+    assert mk.constants_fingerprint() == mk.CONSTANTS_FINGERPRINT

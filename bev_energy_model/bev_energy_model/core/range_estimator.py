@@ -411,7 +411,8 @@ class RangeEstimator:
         if cfg.forgetting_m <= 0 or wd < 0.5 * cfg.window_m or self._hist_d <= wd:
             return
         L = cfg.forgetting_m  # the history before the window: remove the window's share
-        # one pass for three sums (each summed from 0 left to right, as sum() did)
+        # one pass for three sums, each from 0 left to right (what sum() did on Python 3.11;
+        # 3.12's sum() compensates)
         tot_e = we = wdd = 0.0
         exp = math.exp
         for end, dd, de in segs:

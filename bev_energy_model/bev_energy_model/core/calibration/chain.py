@@ -89,7 +89,7 @@ class ChainGain:
         if mode == 0 or (limits & CLAMP_BITS) or not w > 0.0:
             return 0.0
         if self._k is not None:
-            return self._k(*self._kargs, w, T, pwd)
+            return self._k(*self._kargs, float(w), float(T), float(pwd))
         h = self.h
         dm = (self._pe(w, T + h) - self._pe(w, T - h)) / (2.0 * h * w)
         return dm / self.egb if pwd >= 0.0 else dm * self.egb

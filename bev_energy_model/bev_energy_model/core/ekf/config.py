@@ -220,6 +220,8 @@ class EkfConfig:
             )
         if self.adaptive_r_window < 0:
             raise ValueError('EkfConfig.adaptive_r_window must be >= 0')
+        if not (math.isfinite(self.p_eig_floor) and self.p_eig_floor >= 0.0):
+            raise ValueError('EkfConfig.p_eig_floor must be finite and >= 0')
         if self.backend not in ('fast', 'lists', 'filterpy'):
             raise ValueError("EkfConfig.backend must be 'fast', 'lists' or 'filterpy'")
         if not self.soc_min < self.soc_max:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 
 import numpy as np
 
@@ -285,12 +286,15 @@ def _step(x, P, tab, ip, fp, dt, current, z, has_z, measured, H, PHt, K, L, out)
         H[ib] = phi
     for i in range(n):
         x[i] = H[i] * x[i] + K[i]
+    # Q in L (scratch until the Cholesky test), then P = d_i d_j p_ij + q_ij entry by entry
+    for i in range(n):
+        for j in range(n):
+            L[i, j] = 0.0
+    _fill_q(L, fp, ip, dt, var_i, kc, bias_rate, b, a2, b2, phi, q01)
     for i in range(n):
         di = H[i]
         for j in range(n):
-            P[i, j] = di * H[j] * P[i, j] + 0.0  # "+ qij" with qij = 0 (the sign of a zero too)
-    # + Q on its non-zero entries: (d_i d_j p_ij + 0) + q_ij is d_i d_j p_ij + q_ij exactly
-    _add_q(P, fp, ip, dt, var_i, kc, bias_rate, b, a2, b2, phi, q01)
+            P[i, j] = di * H[j] * P[i, j] + L[i, j]
     _clamp(x, ip, fp)
     # ---- measurement (soc_ekf._measurement)
     i, w = _index(tab, x[0])
@@ -324,7 +328,8 @@ def _step(x, P, tab, ip, fp, dt, current, z, has_z, measured, H, PHt, K, L, out)
     if sc > 0.0:
         Rv += sc * sc * 2.0 * fp[F_CORR_T] / _pymax(dt, 0.01)
     if not measured:
-        Rv += (s * r0t * fp[F_MODEL_I_STD]) ** 2
+        v = s * r0t * fp[F_MODEL_I_STD]
+        Rv += v * v
     # ---- gain (_gain)
     S = Rv
     for i in range(n):
@@ -422,40 +427,39 @@ def _step(x, P, tab, ip, fp, dt, current, z, has_z, measured, H, PHt, K, L, out)
     out[O_P_B] = P[ib, ib] if ib >= 0 else 0.0
 
 
-def _add_q(P, fp, ip, dt, var_i, kc, bias_rate, b, a2, b2, phi, q01):
-    """P += Q on Q's non-zero entries (soc_ekf._process's Q), each added as "+ qij" was."""
+def _fill_q(Q, fp, ip, dt, var_i, kc, bias_rate, b, a2, b2, phi, q01):
+    """Q's non-zero entries (soc_ekf._process's Q) into the zeroed Q."""
     ir = ip[1]
     ic = ip[2]
     i2 = ip[3]
     ih = ip[4]
     ib = ip[5]
-    P[0, 0] = P[0, 0] + (
-        fp[F_Q_SOC] * dt + kc * kc * var_i + bias_rate * bias_rate * fp[F_BIAS_T] * dt
-    )
-    P[1, 1] = P[1, 1] + (fp[F_Q_VRC] * dt + b * b * var_i)
-    P[0, 1] = P[0, 1] + q01
-    P[1, 0] = P[1, 0] + q01
+    Q[0, 0] = fp[F_Q_SOC] * dt + kc * kc * var_i + bias_rate * bias_rate * fp[F_BIAS_T] * dt
+    Q[1, 1] = fp[F_Q_VRC] * dt + b * b * var_i
+    Q[0, 1] = q01
+    Q[1, 0] = q01
     if ir >= 0:
-        P[ir, ir] = P[ir, ir] + fp[F_Q_R0] * dt
+        Q[ir, ir] = fp[F_Q_R0] * dt
     if ic >= 0:
-        P[ic, ic] = P[ic, ic] + fp[F_Q_CAP] * dt
+        Q[ic, ic] = fp[F_Q_CAP] * dt
     if i2 >= 0:
-        P[i2, i2] = P[i2, i2] + (fp[F_Q_VRC] * dt + b2 * b2 * var_i)
+        Q[i2, i2] = fp[F_Q_VRC] * dt + b2 * b2 * var_i
         q = -kc * b2 * var_i
-        P[0, i2] = P[0, i2] + q
-        P[i2, 0] = P[i2, 0] + q
+        Q[0, i2] = q
+        Q[i2, 0] = q
         q = b * b2 * var_i
-        P[1, i2] = P[1, i2] + q
-        P[i2, 1] = P[i2, 1] + q
+        Q[1, i2] = q
+        Q[i2, 1] = q
     if ih >= 0:
-        P[ih, ih] = P[ih, ih] + fp[F_Q_HYST] * dt
+        Q[ih, ih] = fp[F_Q_HYST] * dt
     if ib >= 0:
         sb = fp[F_SB]
-        P[ib, ib] = P[ib, ib] + sb * sb * (1.0 - phi * phi)
+        Q[ib, ib] = sb * sb * (1.0 - phi * phi)
 
 
 _KERNEL = None
 _TRIED = False
+_LOCK = threading.Lock()
 #: why the compiled step is not in use ('' when it is, or before load_kernel ran)
 NOT_USED_BECAUSE = ''
 
@@ -489,27 +493,31 @@ def load_kernel():
     global _KERNEL, _TRIED, NOT_USED_BECAUSE
     if _TRIED:
         return _KERNEL
-    _TRIED = True
+    with _LOCK:  # one compilation; another thread waits for it
+        if not _TRIED:
+            _KERNEL, NOT_USED_BECAUSE = _load()
+            _TRIED = True
+    return _KERNEL
+
+
+def _load():
+    """(step, '') or (None, why not)."""
     if os.environ.get('BEV_EKF_JIT', '1') == '0':
-        NOT_USED_BECAUSE = 'BEV_EKF_JIT=0'
-        return None
+        return None, 'BEV_EKF_JIT=0'
     try:
         import numba
-    except ImportError as exc:
-        NOT_USED_BECAUSE = f'numba not importable ({exc})'
-        return None
+    except Exception as exc:  # noqa: BLE001 - ImportError, or a broken llvmlite (OSError)
+        return None, f'numba not importable ({type(exc).__name__}: {exc})'
     try:
         opts = dict(cache=True, nogil=True)
         g = globals()
-        for name in ('_index', '_value', '_slope', '_pymax', '_pymin', '_clamp', '_add_q'):
+        for name in ('_index', '_value', '_slope', '_pymax', '_pymin', '_clamp', '_fill_q'):
             g[name] = numba.njit(**opts)(g[name])
         kernel = numba.njit(**opts)(_step)
         _try_once(kernel)
     except Exception as exc:  # noqa: BLE001 - any failure: the Python step (same numbers)
-        NOT_USED_BECAUSE = f'compiling failed: {type(exc).__name__}: {exc}'
-        return None
-    _KERNEL = kernel
-    return _KERNEL
+        return None, f'compiling failed: {type(exc).__name__}: {exc}'
+    return kernel, ''
 
 
 def warm() -> bool:

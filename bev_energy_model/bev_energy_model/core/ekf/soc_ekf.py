@@ -543,7 +543,8 @@ class SocEkf(RestReadings, CompiledStep):
         if self._sc > 0.0:
             Rv += self._sc * self._sc * 2.0 * cfg.voltage_corr_time_s / max(dt, 0.01)
         if not measured:
-            Rv += (s * r0t * cfg.model_current_std_a) ** 2
+            v = s * r0t * cfg.model_current_std_a
+            Rv += v * v  # (not ** 2: libm's pow is off by one ulp for ~0.1 % of the values)
         return Rv
 
     # ---- step ------------------------------------------------------------------------------

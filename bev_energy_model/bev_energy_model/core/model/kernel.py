@@ -17,8 +17,10 @@ running totals (a StepResult's fields), then soc, v_rc, charge, distance.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+import threading
 
 import numpy as np
 
@@ -70,6 +72,23 @@ C_AUX = _CUM['aux_wh']
 C_SHORTFALL = _CUM['shortfall_wh']
 del _CUM
 REGEN_OVERSPEED = LIMIT_REGEN | LIMIT_MOTOR_SPEED
+
+#: The constants above are compiled into the step, but numba's cache is keyed on this file's own
+#: source only: a change of them in fields.py / prep.py alone would run a stale compiled copy
+#: (in a source tree; an install is rebuilt with its cache).  So their fingerprint is written
+#: here and checked when the kernel loads: on a mismatch it is not used (NOT_USED_BECAUSE says
+#: so) until this line is updated - which changes this file and so recompiles.
+CONSTANTS_FINGERPRINT = 'fe440ae4c20dc574'
+
+
+def constants_fingerprint() -> str:
+    """sha256 (16 hex) of every constant the step takes from other modules."""
+    parts = (
+        SIM_FIELDS, CUMULATIVE_FIELDS, LIMIT_BATTERY_CURRENT, LIMIT_BATTERY_POWER,
+        LIMIT_MOTOR_POWER, LIMIT_MOTOR_SPEED, LIMIT_MOTOR_TORQUE, LIMIT_REGEN, LIMIT_SOC,
+        MODE_BRAKING, MODE_STANDSTILL, MODE_TRACTION, MIN_MOVING_SPEED_MPS,
+    )  # fmt: skip
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
 def _rows(t, with_y: bool) -> np.ndarray:
@@ -457,6 +476,8 @@ def _gain(gp, mx, my, mz, cv, w, T, pwd):
 _KERNEL = None
 _GAIN = None
 _TRIED = False
+_LOCK = threading.Lock()
+_LOADER = None  # the thread loading it (its _try_once builds a ChainGain, which asks again)
 #: why the compiled step is not in use ('' when it is, or before load_kernel ran)
 NOT_USED_BECAUSE = ''
 
@@ -470,18 +491,41 @@ def load_gain():
 def load_kernel():
     """The compiled step, or None (numba missing or failing, or ``BEV_MODEL_JIT=0``; the
     reason in :data:`NOT_USED_BECAUSE`)."""
-    global _KERNEL, _GAIN, _TRIED, NOT_USED_BECAUSE
+    global _KERNEL, _GAIN, _TRIED, NOT_USED_BECAUSE, _LOADER
     if _TRIED:
         return _KERNEL
-    _TRIED = True
+    if _LOADER == threading.get_ident():
+        return None  # asked again while loading (the self-check's ChainGain): its Python gain
+    with _LOCK:  # one compilation; another thread waits for it
+        if not _TRIED:
+            _LOADER = threading.get_ident()
+            try:
+                _KERNEL, _GAIN, NOT_USED_BECAUSE = _load()
+            finally:
+                _LOADER = None
+            _TRIED = True
+    return _KERNEL
+
+
+def _load():
+    """(step, gain, '') or (None, None, why not)."""
     if os.environ.get('BEV_MODEL_JIT', '1') == '0':
-        NOT_USED_BECAUSE = 'BEV_MODEL_JIT=0'
-        return None
+        return None, None, 'BEV_MODEL_JIT=0'
+    fp = constants_fingerprint()
+    if fp != CONSTANTS_FINGERPRINT:
+        return (
+            None,
+            None,
+            (
+                f'the constants of core/model/fields.py or prep.py changed (fingerprint {fp}, '
+                f'core/model/kernel.py has {CONSTANTS_FINGERPRINT}): update CONSTANTS_FINGERPRINT '
+                'there'
+            ),
+        )
     try:
         import numba
-    except ImportError as exc:
-        NOT_USED_BECAUSE = f'numba not importable ({exc})'
-        return None
+    except Exception as exc:  # noqa: BLE001 - ImportError, or a broken llvmlite (OSError)
+        return None, None, f'numba not importable ({type(exc).__name__}: {exc})'
     try:
         opts = dict(cache=True, nogil=True)
         g = globals()
@@ -491,11 +535,8 @@ def load_kernel():
         gain = numba.njit(**opts)(_gain)
         _try_once(kernel, gain)
     except Exception as exc:  # noqa: BLE001 - any failure: the Python step (same numbers)
-        NOT_USED_BECAUSE = f'compiling failed: {type(exc).__name__}: {exc}'
-        return None
-    _KERNEL = kernel
-    _GAIN = gain
-    return _KERNEL
+        return None, None, f'compiling failed: {type(exc).__name__}: {exc}'
+    return kernel, gain, ''
 
 
 def _try_once(kernel, gain) -> None:

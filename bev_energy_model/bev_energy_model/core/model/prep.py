@@ -81,6 +81,19 @@ class _Prep:
         self.Icmax = p.max_charge_current_a
         self.Vmin = p.min_voltage_v
         self.Vmax = p.max_voltage_v
+        self._floats()
+
+    #: the scalars of the step (a preset may give an integer: a step's outputs are floats, and
+    #: the compiled step takes floats; the value is the same)
+    _SCALARS = (
+        'M', 'g', 'R', 'Mg', 'frMg', 'kaero', 'A', 'B', 'C', 'J4', 'U', 'egb', 'Jem', 'Tmax',
+        'Pmax', 'wmax', 'Treg', 'Preg', 'aux', 'QAs', 'soc_min', 'soc_max', 'soc0', 'R1', 'tau',
+        'Idmax', 'Icmax', 'Vmin', 'Vmax',
+    )  # fmt: skip
+
+    def _floats(self) -> None:
+        for k in self._SCALARS:
+            setattr(self, k, float(getattr(self, k)))
 
     #: the parameters a calibrated road load changes (core.calibration.calibrated_vehicle)
     ROAD_LOAD_FIELDS = frozenset(
@@ -114,6 +127,7 @@ class _Prep:
         q.A = p.road_load_a_n or 0.0
         q.B = p.road_load_b_npmps or 0.0
         q.C = p.road_load_c_npmps2 or 0.0
+        q._floats()
         return q
 
     def eta(self, w: float, T: float) -> float:

@@ -40,8 +40,10 @@ def test_a_malformed_value_is_refused(ros_context):
 def test_input_waits_until_the_output_is_matched(ros_context):
     """Samples published to a model process before anything listens to its powertrain_state
     are all modelled once a subscriber comes, none lost."""
+    from rcl_interfaces.msg import Log
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from bev_msgs.msg import DriveSample, PowertrainState
 
@@ -56,6 +58,17 @@ def test_input_waits_until_the_output_is_matched(ros_context):
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(probe)
     try:
+        logs = []
+        probe.create_subscription(
+            Log,
+            '/rosout',
+            lambda m: logs.append(m.msg) if m.name == 'energy_model' else None,
+            QoSProfile(
+                depth=1000,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            ),
+        )
         pub = probe.create_publisher(DriveSample, 'drive_sample', data_qos())
         assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 30.0)
         for k in range(50):
@@ -63,6 +76,9 @@ def test_input_waits_until_the_output_is_matched(ros_context):
             m.header.stamp = s_to_stamp(10.0 + 0.1 * k)
             pub.publish(m)
         assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=20))
+        # subscribe only once the process waits (its constructor may still run when its input
+        # is matched: loading the compiled model step takes ~0.5 s), read from its /rosout
+        assert spin_until(ex, lambda: any('waiting for subscribers' in x for x in logs), 30.0)
         got = []
         probe.create_subscription(PowertrainState, 'powertrain_state', got.append, data_qos())
         assert spin_until(ex, lambda: len(got) >= 50, 30.0), len(got)

@@ -212,6 +212,35 @@ def test_damaged_summary_or_footer_loses_nothing(tmp_path_factory, original, pos
     assert got == _all(chunks) and not rep.lost and not rep.truncated
 
 
+def _chunk_index_offset_fields(data: bytes):
+    """Byte positions of the chunk_start_offset field of every chunk index in the summary."""
+    pos = struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
+    out = []
+    while data[pos] != 0x02:  # until the footer
+        op, n = data[pos], struct.unpack_from('<Q', data, pos + 1)[0]
+        if op == 0x08:  # chunk index: start time, end time, then the chunk's offset
+            out.append(pos + 9 + 16)
+        pos += 9 + n
+    return out
+
+
+@pytest.mark.parametrize('where', ['inside a chunk', 'at a message index'])
+def test_a_damaged_chunk_offset_in_the_summary_loses_nothing(tmp_path, original, where):
+    """A flipped byte in a summary chunk index's offset names no chunk: everything is kept and
+    nothing is reported lost (the random damage above once reported an intact chunk lost)."""
+    _, data, chunks, _ = original
+    fields = _chunk_index_offset_fields(data)
+    assert len(fields) == len(chunks)
+    k = len(chunks) // 2
+    off, length, _ = chunks[k]
+    bogus = off + 37 if where == 'inside a chunk' else off + length  # its message index record
+    b = bytearray(data)
+    struct.pack_into('<Q', b, fields[k], bogus)
+    rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)
+    assert got == _all(chunks) and not rep.lost and not rep.truncated
+    assert any('damaged index entry' in n for n in rep.notes), rep.notes
+
+
 def test_damaged_header_and_missing_metadata(tmp_path, original):
     _, data, chunks, _ = original
     b = bytearray(data)

@@ -195,6 +195,7 @@ def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = No
     by_offset = {ci.offset: ci for ci in index}
     offsets = [ci.offset for ci in index]
     seen: set = set()  # offsets of the chunks kept or counted lost
+    spans: List[Tuple[int, int]] = []  # (start, end) of every record the walk read, in order
     pos = 8
     data_end = False
     while pos < data_limit:
@@ -204,15 +205,24 @@ def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = No
             try:
                 h = _take_chunk(buf, pos, data_limit, pos in by_offset, sc, rep)
             except (_Bad, struct.error) as exc:
-                nxt = _on_bad_chunk(
-                    buf, pos, str(exc), data_limit, footer, index, by_offset, sc, rep
-                )
-                if nxt is None:
-                    break
-                pos = nxt
+                if _index_entry_damaged(buf, pos, data_limit, summary):
+                    rep.chunks -= 1  # (pos stays in seen: the index pass must not retry it)
+                    rep.notes.append(
+                        f"the summary's chunk index names byte {pos}, where a record of another "
+                        'kind is: a damaged index entry (the summary failed its CRC), ignored'
+                    )
+                else:
+                    nxt = _on_bad_chunk(
+                        buf, pos, str(exc), data_limit, footer, index, by_offset, sc, rep
+                    )
+                    if nxt is None:
+                        break
+                    pos = nxt
+                    continue
+            else:
+                spans.append((pos, h.end))
+                pos = h.end
                 continue
-            pos = h.end
-            continue
         try:
             rop, cs, ce = _record_at(buf, pos, data_limit)
             # a record between chunks whose length runs over a chunk the index names, or a
@@ -270,8 +280,9 @@ def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = No
                 break
         except (_Bad, struct.error) as exc:
             rep.notes.append(f'record 0x{rop:02x} at byte {pos} unreadable ({exc})')
+        spans.append((pos, ce))
         pos = ce
-    _index_pass(buf, data_limit, index, seen, sc, rep)
+    _index_pass(buf, data_limit, index, seen, spans, sc, rep)
     _confirm_summary_channels(sc, info or {}, rep)
     if not data_end and not rep.truncated and summary.start is None:
         _truncated(rep, sc, rep.stop_reason or 'no data end, summary or footer')
@@ -337,11 +348,38 @@ def _check_message_index(buf, cs: int, ce: int) -> None:
         raise _Bad('message index record does not hold together')
 
 
-def _index_pass(buf, limit: int, index, seen: set, sc: _Scan, rep: RepairReport) -> None:
+def _index_entry_damaged(buf, pos: int, limit: int, summary) -> bool:
+    """The summary (which failed its CRC) names a chunk at ``pos``, but no chunk is there and a
+    record of another kind is: the index entry's offset is what is damaged, not the data."""
+    if summary.crc_ok is not False or buf[pos] == OP_CHUNK:
+        return False
+    try:
+        _record_at(buf, pos, limit)
+    except (_Bad, struct.error):
+        return False
+    return True
+
+
+def _index_pass(buf, limit: int, index, seen: set, spans, sc: _Scan, rep: RepairReport) -> None:
     """Every chunk the summary's index names that the walk did not reach (damage it could not
     see through - a length or opcode that read as valid - made it skip or stop) is read at its
-    own offset: kept when intact, else counted lost.  The kept ones go into file order."""
-    missed = [ci for ci in index if ci.offset not in seen]
+    own offset: kept when intact, else counted lost.  An offset inside a record the walk read
+    (``spans``) is no chunk's: a damaged index entry, noted and ignored (a flipped byte in a
+    summary's chunk offset reported an intact chunk lost: tests/bag/test_repair_matrix.py's
+    random damage).  The kept ones go into file order."""
+    starts = [a for a, _ in spans]
+    missed = []
+    for ci in index:
+        if ci.offset in seen:
+            continue
+        k = bisect.bisect_right(starts, ci.offset) - 1
+        if k >= 0 and starts[k] < ci.offset < spans[k][1]:
+            rep.notes.append(
+                f"the summary's chunk index names byte {ci.offset}, inside the record at "
+                f'{starts[k]}..{spans[k][1]} read intact: a damaged index entry, ignored'
+            )
+            continue
+        missed.append(ci)
     if not missed:
         return
     for ci in missed:

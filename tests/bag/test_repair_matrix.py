@@ -238,7 +238,7 @@ def test_a_damaged_chunk_offset_in_the_summary_loses_nothing(tmp_path, original,
     struct.pack_into('<Q', b, fields[k], bogus)
     rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)
     assert got == _all(chunks) and not rep.lost and not rep.truncated
-    assert any('damaged index entry' in n for n in rep.notes), rep.notes
+    assert any('index entr' in n and 'not used' in n or 'ignored' in n for n in rep.notes)
 
 
 def test_damaged_header_and_missing_metadata(tmp_path, original):

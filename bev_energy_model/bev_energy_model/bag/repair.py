@@ -192,6 +192,18 @@ def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = No
         (ci for ci in summary.chunk_indexes if 8 <= ci.offset < data_limit),
         key=lambda ci: ci.offset,
     )
+    if summary.crc_ok is False and index:
+        # a damaged summary: its chunk offsets are believed only where a chunk record starts (a
+        # flipped byte in one named a place inside a chunk or a message index: the walk then
+        # cut that record short and reported an intact chunk lost).  An entry of a damaged chunk
+        # stays: it still says where the next one is, and what was lost.
+        good = [ci for ci in index if buf[ci.offset] == OP_CHUNK]
+        if len(good) < len(index):
+            rep.notes.append(
+                f"{len(index) - len(good)} of the summary's {len(index)} chunk index entries "
+                '(the summary failed its CRC) name no chunk record: not used'
+            )
+        index = good
     by_offset = {ci.offset: ci for ci in index}
     offsets = [ci.offset for ci in index]
     seen: set = set()  # offsets of the chunks kept or counted lost
@@ -205,24 +217,16 @@ def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = No
             try:
                 h = _take_chunk(buf, pos, data_limit, pos in by_offset, sc, rep)
             except (_Bad, struct.error) as exc:
-                if _index_entry_damaged(buf, pos, data_limit, summary):
-                    rep.chunks -= 1  # (pos stays in seen: the index pass must not retry it)
-                    rep.notes.append(
-                        f"the summary's chunk index names byte {pos}, where a record of another "
-                        'kind is: a damaged index entry (the summary failed its CRC), ignored'
-                    )
-                else:
-                    nxt = _on_bad_chunk(
-                        buf, pos, str(exc), data_limit, footer, index, by_offset, sc, rep
-                    )
-                    if nxt is None:
-                        break
-                    pos = nxt
-                    continue
-            else:
-                spans.append((pos, h.end))
-                pos = h.end
+                nxt = _on_bad_chunk(
+                    buf, pos, str(exc), data_limit, footer, index, by_offset, sc, rep
+                )
+                if nxt is None:
+                    break
+                pos = nxt
                 continue
+            spans.append((pos, h.end))
+            pos = h.end
+            continue
         try:
             rop, cs, ce = _record_at(buf, pos, data_limit)
             # a record between chunks whose length runs over a chunk the index names, or a
@@ -348,25 +352,13 @@ def _check_message_index(buf, cs: int, ce: int) -> None:
         raise _Bad('message index record does not hold together')
 
 
-def _index_entry_damaged(buf, pos: int, limit: int, summary) -> bool:
-    """The summary (which failed its CRC) names a chunk at ``pos``, but no chunk is there and a
-    record of another kind is: the index entry's offset is what is damaged, not the data."""
-    if summary.crc_ok is not False or buf[pos] == OP_CHUNK:
-        return False
-    try:
-        _record_at(buf, pos, limit)
-    except (_Bad, struct.error):
-        return False
-    return True
-
-
 def _index_pass(buf, limit: int, index, seen: set, spans, sc: _Scan, rep: RepairReport) -> None:
     """Every chunk the summary's index names that the walk did not reach (damage it could not
     see through - a length or opcode that read as valid - made it skip or stop) is read at its
     own offset: kept when intact, else counted lost.  An offset inside a record the walk read
-    (``spans``) is no chunk's: a damaged index entry, noted and ignored (a flipped byte in a
-    summary's chunk offset reported an intact chunk lost: tests/bag/test_repair_matrix.py's
-    random damage).  The kept ones go into file order."""
+    (``spans``) is no chunk's: a damaged index entry, noted and ignored (a summary that failed
+    its CRC has had its entries checked already, see _scan; this covers one without a CRC).
+    The kept ones go into file order."""
     starts = [a for a, _ in spans]
     missed = []
     for ci in index:

@@ -160,6 +160,27 @@ def test_model_time_jump_back_resets_cleanly(rig):
     assert out['states'][11].dt_s == pytest.approx(1.0)
 
 
+def test_model_notes_of_both_levels_from_one_node(rig):
+    """A reset by the service (logged INFO) and then a time jump back (WARN) go through the
+    node's one note hook: rclpy refuses a logging call site whose severity changes, which made
+    the jump's sample a callback exception (dropped, the reset half done) before."""
+    from std_srvs.srv import Trigger
+
+    node, pub, out = _model_rig(rig, soc0=0.7)
+    for i in range(5):
+        pub.publish(_sample(i, 100.0 + i, 10.0))
+    assert rig.spin(lambda: len(out['states']) == 5)
+    cli = rig.probe.create_client(Trigger, '/energy_model/reset')
+    assert cli.wait_for_service(timeout_sec=5.0)
+    fut = cli.call_async(Trigger.Request())
+    assert rig.spin(fut.done) and fut.result().success
+    pub.publish(_sample(5, 105.0, 10.0))
+    pub.publish(_sample(6, 50.0, 10.0))  # sim time restarted: a WARN reset
+    assert rig.spin(lambda: len(out['states']) == 7)
+    assert 'callback_exception' not in node.counters, node.counters
+    assert node.resets == 2 and out['states'][6].dt_s == 0.0 and out['states'][6].soc == 0.7
+
+
 def test_model_stamps_outputs_with_input_time_under_sim_time(rig):
     from rosgraph_msgs.msg import Clock
 

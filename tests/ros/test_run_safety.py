@@ -367,13 +367,103 @@ def test_foreign_drive_samples_during_the_run_stop_it(ros_context, short_cycle):
     assert s['samples_published'] < 50 * 601
 
 
+def _foreign_message(topic):
+    """A message of another pipeline on ``topic`` that our stages would reject if they took it
+    (non-finite values), so that taking one would show in the counts."""
+    from sensor_msgs.msg import BatteryState
+
+    from bev_msgs.msg import DriveSample, PowertrainState
+
+    nan = float('nan')
+    if topic == 'drive_sample':
+        return DriveSample, DriveSample(sequence=7, speed_mps=nan)
+    if topic == 'powertrain_state':
+        return PowertrainState, PowertrainState(sequence=7, battery_current_a=nan)
+    return BatteryState, BatteryState(voltage=nan, current=nan)
+
+
+@pytest.mark.parametrize('topic', ['drive_sample', 'powertrain_state', 'pack/battery_state'])
+def test_messages_of_another_pipeline_are_dropped_unused(ros_context, short_cycle, topic):
+    """Discovery showed the stranger too late for the start check: the first of its messages
+    that reaches a stage is dropped (the DDS writer's sample numbers are not our publisher's)
+    and ends the run with the cross-talk error; none of them is modelled, rejected or fed to
+    the EKF, and our own counts add up."""
+    import rclpy
+    from rclpy.context import Context
+
+    from bev_energy_model.nodes.common import data_qos
+    from bev_energy_model.pipeline.builders import build_pipeline
+    from bev_msgs.msg import PowertrainState
+
+    other = Context()
+    rclpy.init(context=other)
+    pipe = build_pipeline(
+        {'cycle_player': {'cycle': str(short_cycle), 'repeat': 50, **SHORT}}, context=ros_context
+    )
+    stranger = []
+    sent = []
+    cls, msg = _foreign_message(topic)
+    try:
+
+        def on_state(state):
+            if state.sequence == 200 and not stranger:  # a stranger appears mid-run
+                n = rclpy.create_node('stranger', context=other)
+                stranger.append((n, n.create_publisher(cls, topic, data_qos())))
+            elif stranger and not sent and stranger[0][1].get_subscription_count() > 0:
+                for _ in range(5):
+                    stranger[0][1].publish(msg)
+                sent.append(5)
+
+        pipe.monitor.create_subscription(PowertrainState, 'powertrain_state', on_state, data_qos())
+        ekf = pipe.nodes['soc_ekf']
+        ok = pipe.run_until_done(timeout_s=300)
+        s = pipe.summary()
+    finally:
+        pipe.shutdown()
+        for n, _ in stranger:
+            n.destroy_node()
+        rclpy.shutdown(context=other)
+    assert sent and not ok
+    assert s['error'].startswith(f'another process publishes on /{topic}: '), s['error']
+    assert 'did not publish (dropped, none used)' in s['error'], s['error']
+    dropped = s['foreign_messages_dropped']
+    assert all(set(v) == {f'/{topic}'} for v in dropped.values()), dropped
+    assert 1 <= max(v[f'/{topic}'] for v in dropped.values()) <= 5, dropped
+    _identity(s)
+    assert s['rejected_by_model'] == 0 and s['samples_failed'] == 0, s
+    assert s['samples_published'] < 50 * 601
+    assert not ekf.counters, ekf.counters  # nothing of the stranger's rejected: never taken
+
+
+def _crossed_run_ok(code, err, out):
+    """One of two `bev run`s that both started (slow discovery): it either stopped with the
+    cross-talk error (exit 1; it dropped the other's messages, used none), or never took any of
+    the other's messages (exit 0 at the end, 130 on our Ctrl-C); its own counts add up."""
+    assert 'Traceback' not in err, err[-2000:]
+    s = json.loads((out / 'summary.json').read_text())
+    _identity(s)
+    if code == 1:
+        errs = [ln for ln in err.splitlines() if 'error:' in ln]
+        assert any('another process publishes' in ln for ln in errs), err[-2000:]
+        assert any('ROS_DOMAIN_ID' in ln for ln in errs), err[-2000:]
+        assert 'another process publishes' in s['error'], s['error']
+        assert s.get('foreign_messages_dropped') or s.get('foreign_samples'), s
+    else:
+        assert code in (0, 130), (code, err[-2000:])
+        # a message of the other run that reached this one is dropped and ends it (exit 1);
+        # on Ctrl-C the summary may still list one that arrived with the signal
+        assert code == 130 or not s.get('foreign_messages_dropped'), s
+    return s
+
+
 def test_two_bev_runs_on_one_domain(short_cycle, tmp_path):
     """The second `bev run` on the domain refuses to start (exit 2, one line naming the topic
     and ROS_DOMAIN_ID) without feeding the first; the first goes on and says it saw a foreign
     publisher come and go.  When endpoint discovery is slower than the second's start window
-    (FOREIGN_SETTLE_S; seen once in three full-suite runs on this loaded 2-core machine), the
-    second starts, and the first message of one in the other stops both with the cross-talk
-    error: never a silent mix-up, never exit 0."""
+    (FOREIGN_SETTLE_S; seen in about one full-suite run in three on this loaded 2-core
+    machine), both start: then a run that receives a message of the other drops it unused and
+    stops with the cross-talk error (exit 1), and a run that received none ends as usual -
+    never a silent mix-up."""
     out = tmp_path / 'a'
     first = subprocess.Popen(
         [
@@ -397,17 +487,11 @@ def test_two_bev_runs_on_one_domain(short_cycle, tmp_path):
             'run', '--cycle', short_cycle, '--out', tmp_path / 'b', '--no-record', timeout=120
         )
         if second.returncode != 2:  # discovery was slower than the second's start window
+            _crossed_run_ok(second.returncode, second.stderr, tmp_path / 'b')
+            if first.poll() is None:
+                first.send_signal(signal.SIGINT)
             _, err1 = first.communicate(timeout=120)
-            for code, err in ((first.returncode, err1), (second.returncode, second.stderr)):
-                errs = [ln for ln in err.splitlines() if 'error:' in ln]
-                assert code == 1 and 'Traceback' not in err, err[-2000:]
-                assert any('another process publishes' in ln for ln in errs), err[-2000:]
-                assert any('ROS_DOMAIN_ID' in ln for ln in errs), err[-2000:]
-            for o in (out, tmp_path / 'b'):
-                s = json.loads((o / 'summary.json').read_text())
-                assert 'another process publishes' in s['error'], s['error']
-                # the other's samples are counted as foreign, never as a negative loss
-                assert min(v for v in s.values() if isinstance(v, int)) >= 0, s
+            _crossed_run_ok(first.returncode, err1, out)
             return
         assert first.poll() is None, first.communicate()[1][-2000:]
         first.send_signal(signal.SIGINT)

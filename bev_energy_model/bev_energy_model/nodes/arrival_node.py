@@ -57,7 +57,6 @@ import math
 import time
 from typing import List, Optional
 
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 
 from bev_energy_model.core.arrival import (
@@ -73,11 +72,11 @@ from bev_energy_model.core.route import PlanError, read_plan_csv
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.arrival_params import PARAMS
 from bev_energy_model.nodes.common import (
+    ChainNode,
     Counters,
     ParamSet,
     StartupError,
     data_qos,
-    guarded,
     latched_qos,
     stamp_to_s,
 )
@@ -114,7 +113,7 @@ def _ema_step(prev: Optional[float], x: float, dt: float, tau: float) -> float:
     return prev + (1.0 - math.exp(-max(dt, 0.0) / tau)) * (x - prev)
 
 
-class ArrivalNode(Node):
+class ArrivalNode(ChainNode):
     """The arrival node (see the module doc).  Progress (read by tests and the pipeline):
     ``received`` inputs handled (soc_estimate + drive_sample), ``published`` estimates."""
 
@@ -141,30 +140,14 @@ class ArrivalNode(Node):
         self.est = ArrivalEstimator(self.vehicle, self.config)
         qos = data_qos(p['qos_depth'])
         self._pub = self.create_publisher(ArrivalEstimate, 'arrival_estimate', qos)
-        self.create_subscription(
-            RoutePlanMsg, 'route_plan', guarded(self, self.counters, self._on_plan), latched_qos()
-        )
+        self.subscribe(RoutePlanMsg, 'route_plan', self._on_plan, latched_qos(), latched=True)
         self._inputs = [
-            self.create_subscription(
-                SocEstimate, 'soc_estimate', guarded(self, self.counters, self._on_soc), qos
-            ),
-            self.create_subscription(
-                DriveSample, 'drive_sample', guarded(self, self.counters, self._on_drive), qos
-            ),
+            self.subscribe(SocEstimate, 'soc_estimate', self._on_soc, qos),
+            self.subscribe(DriveSample, 'drive_sample', self._on_drive, qos),
         ]
-        self.create_subscription(
-            ModelCalibration,
-            'model_calibration',
-            guarded(self, self.counters, self._on_calibration),
-            qos,
-        )
+        self.subscribe(ModelCalibration, 'model_calibration', self._on_calibration, qos)
         if p['battery_state_topic']:
-            self.create_subscription(
-                BatteryState,
-                p['battery_state_topic'],
-                guarded(self, self.counters, self._on_battery),
-                qos,
-            )
+            self.subscribe(BatteryState, p['battery_state_topic'], self._on_battery, qos)
         self.received = 0
         self.soc_received = 0
         self.drive_received = 0

@@ -35,7 +35,6 @@ from typing import Dict, List, Optional
 
 from rclpy.clock import Clock as SteadyClock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
@@ -44,6 +43,7 @@ from bev_energy_model.bag import schema
 from bev_energy_model.bag.cdr import sequence_after_header
 from bev_energy_model.bag.reader import BagError, BagReader
 from bev_energy_model.nodes.common import (
+    ChainNode,
     Counters,
     Param,
     ParamSet,
@@ -147,7 +147,7 @@ _STATE_NAMES = {
 _BURST = 2000  # messages published per timer tick at most (keeps the executor responsive)
 
 
-class BagPlayerNode(Node):
+class BagPlayerNode(ChainNode):
     """The bag_player node: replays a bag's recorded messages, paced or flow-controlled.
 
     ``reader``: a BagReader of the ``bag`` parameter's bag that the caller already opened (the
@@ -212,10 +212,10 @@ class BagPlayerNode(Node):
             self.create_publisher(Clock, '/clock', clock_qos()) if p['publish_clock'] else None
         )
         self._status_pub = self.create_publisher(CycleStatus, 'bag_player/status', latched_qos())
-        self.create_subscription(
+        self.subscribe(
             FLOW_TYPES[p['flow_control_type']],
             p['flow_control_topic'],
-            guarded(self, self.counters, self._on_ack),
+            self._on_ack,
             data_qos(p['qos_depth']),
         )
         # (sequence or None, publish time = header stamp [ns]) of each message in flight

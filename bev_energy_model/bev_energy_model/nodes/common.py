@@ -27,6 +27,8 @@ from rclpy.exceptions import (
     InvalidParameterValueException,
     ParameterException,
 )
+from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from bev_energy_model.bag import qos as qosmod
@@ -318,6 +320,94 @@ def guarded(node, counters: Counters, fn: Callable) -> Callable:
 
     wrapper.__name__ = getattr(fn, '__name__', 'callback')
     return wrapper
+
+
+# --- whose message: one pipeline's stages take only its own publishers' messages ---------------
+
+
+class CountedPublisher(Publisher):
+    """A publisher that counts what it sends (``sent``): the DDS writer numbers its samples
+    1, 2, 3, ... (rclpy's message info, ``publication_sequence_number``), so a stage of
+    the same process can tell this publisher's messages from another process's
+    (:class:`SourceCheck`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.sent = 0
+
+    def publish(self, msg) -> None:
+        self.sent += 1  # before: a message can never be numbered above what was counted
+        super().publish(msg)
+
+
+class SourceCheck:
+    """A subscription callback ``(msg, info)`` that drops messages which did not come from
+    ``pub``, this process's publisher on the topic, and calls ``fn(msg)`` with the others.
+
+    Off (``pub`` None) unless a pipeline wires it (``Pipeline.wire_sources``): a node run on its
+    own takes any publisher (a CAN bridge, a bag, ``ros2 topic pub``).  Wired, a message is ours
+    when its writer number ``n`` is above the last one taken and at most what ``pub`` has sent
+    (in-process, one executor: a message is taken only after its ``publish`` returned).  Another
+    process's publisher numbers its own samples from 1: what it sends is either at or below our
+    last (a younger stream) or beyond what we sent (an older one); either is counted in
+    ``foreign``, logged once and never handed on - the pipeline then stops with the cross-talk
+    error.  A forward jump within what we sent is our own message after a loss (``gaps``; for a
+    latched topic the expected case: a late subscriber gets only the last one)."""
+
+    __slots__ = ('node', 'fn', 'latched', 'topic', 'pub', 'last', 'foreign', 'gaps')
+
+    def __init__(self, node, fn: Callable, latched: bool = False):
+        self.node = node
+        self.fn = fn
+        self.latched = latched
+        self.topic = ''
+        self.pub: Optional[CountedPublisher] = None
+        self.last = 0
+        self.foreign = 0
+        self.gaps = 0
+
+    def __call__(self, msg, info):
+        pub = self.pub
+        if pub is not None:
+            n = info.get('publication_sequence_number') if info else None
+            if n is not None:
+                if n <= self.last or n > pub.sent:
+                    self.foreign += 1
+                    if self.foreign == 1:
+                        self.node.get_logger().error(
+                            f'a message on {self.topic} that this pipeline did not publish '
+                            f'(writer sample #{n}; ours has sent {pub.sent}, the last taken was '
+                            f'#{self.last}): another process publishes there; dropped'
+                        )
+                    return None
+                if n != self.last + 1 and not self.latched:
+                    self.gaps += 1
+                self.last = n
+        return self.fn(msg)
+
+
+class ChainNode(Node):
+    """Base of the suite's nodes: publishers count what they send (:class:`CountedPublisher`)
+    and :meth:`subscribe` creates guarded subscriptions a pipeline can restrict to its own
+    publishers (:class:`SourceCheck`, in ``source_checks``).  ``counters`` (rejections by
+    reason) must exist before :meth:`subscribe` is called."""
+
+    def __init__(self, *args, **kwargs):
+        self.source_checks: List[SourceCheck] = []
+        super().__init__(*args, **kwargs)
+
+    def create_publisher(self, *args, **kwargs):
+        kwargs.setdefault('publisher_class', CountedPublisher)
+        return super().create_publisher(*args, **kwargs)
+
+    def subscribe(self, msg_type, topic: str, fn: Callable, qos, latched: bool = False):
+        """``create_subscription`` with ``fn`` guarded (:func:`guarded`) behind a
+        :class:`SourceCheck`."""
+        check = SourceCheck(self, guarded(self, self.counters, fn), latched)
+        sub = self.create_subscription(msg_type, topic, check, qos)
+        check.topic = sub.topic_name
+        self.source_checks.append(check)
+        return sub
 
 
 def battery_state(

@@ -32,13 +32,13 @@ from typing import List, Optional
 import numpy as np
 from rclpy.clock import Clock as SteadyClock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
 from bev_energy_model.core.cycles import CycleError, load_cycle, prepare
 from bev_energy_model.core.inputs import MAX_RATE_HZ, MAX_REPEAT
 from bev_energy_model.nodes.common import (
+    ChainNode,
     Counters,
     Param,
     ParamSet,
@@ -184,7 +184,7 @@ _STATE_NAMES = {
 }
 
 
-class CyclePlayerNode(Node):
+class CyclePlayerNode(ChainNode):
     """The cycle_player node: publishes a drive cycle as DriveSample messages."""
 
     def __init__(self, name: str = 'cycle_player', **kwargs):
@@ -223,10 +223,10 @@ class CyclePlayerNode(Node):
         )
         self._acked = 0
         # the acknowledgement subscription exists in every mode, so max_speed can be switched on
-        self._ack_sub = self.create_subscription(
+        self._ack_sub = self.subscribe(
             FLOW_TYPES[p['flow_control_type']],
             p['flow_control_topic'],
-            guarded(self, self.counters, self._on_ack),
+            self._on_ack,
             data_qos(p['qos_depth']),
         )
         self._i = 0

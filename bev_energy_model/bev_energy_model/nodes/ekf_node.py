@@ -121,7 +121,6 @@ from typing import List, Optional
 
 from rclpy.clock import Clock as SteadyClock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
@@ -129,6 +128,7 @@ from bev_energy_model.core.chain import EkfStage
 from bev_energy_model.core.ekf import battery_calibration_of, load_state, save_state
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.common import (
+    ChainNode,
     Counters,
     ParamSet,
     StartupError,
@@ -156,7 +156,7 @@ _STATUS_NAMES = {
 }
 
 
-class EkfNode(Node):
+class EkfNode(ChainNode):
     """The soc_ekf node: SOC EKF and remaining-range estimate from the measured pack.
 
     Progress (read by the in-process pipeline): ``received`` measurements (each one handled:
@@ -210,25 +210,11 @@ class EkfNode(Node):
         self._soc_pub = self.create_publisher(SocEstimate, 'soc_estimate', qos)
         self._range_pub = self.create_publisher(RangeEstimate, 'range_estimate', qos)
         self._bs_pub = self.create_publisher(BatteryState, 'ekf/battery_state', qos)
-        self.create_subscription(
-            BatteryState,
-            'pack/battery_state',
-            guarded(self, self.counters, self._on_measurement),
-            qos,
-        )
-        self.create_subscription(
-            PowertrainState, 'powertrain_state', guarded(self, self.counters, self._on_model), qos
-        )
-        self.create_subscription(
-            DriveSample, 'drive_sample', guarded(self, self.counters, self._on_drive), qos
-        )
+        self.subscribe(BatteryState, 'pack/battery_state', self._on_measurement, qos)
+        self.subscribe(PowertrainState, 'powertrain_state', self._on_model, qos)
+        self.subscribe(DriveSample, 'drive_sample', self._on_drive, qos)
         if p['use_model_calibration']:
-            self.create_subscription(
-                ModelCalibration,
-                'model_calibration',
-                guarded(self, self.counters, self._on_calibration),
-                qos,
-            )
+            self.subscribe(ModelCalibration, 'model_calibration', self._on_calibration, qos)
         self.create_service(Trigger, '~/reset', guarded(self, self.counters, self._on_reset))
         self.received = 0
         self.published = 0
@@ -510,7 +496,12 @@ class EkfNode(Node):
     # -- the stage's hooks ----------------------------------------------------------------------
     def _log(self, level: str, text: str) -> None:
         log = self.get_logger()
-        (log.warn if level == 'warn' else log.info)(text)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        # (ValueError 'Logger severity cannot be changed between calls')
+        if level == 'warn':
+            log.warn(text)
+        else:
+            log.info(text)
 
     def _on_restart(self, kind: str) -> None:
         self._saved_t = None  # the periodic saves restart with the time base

@@ -78,7 +78,6 @@ from __future__ import annotations
 import math
 from typing import List, Optional
 
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
@@ -88,6 +87,7 @@ from bev_energy_model.core.model import limit_names
 from bev_energy_model.core.vehicle import PresetError
 from bev_energy_model.nodes.common import (
     START_PARAMS,
+    ChainNode,
     Counters,
     Param,
     ParamSet,
@@ -204,7 +204,7 @@ PARAMS = [
 PARAMS += START_PARAMS
 
 
-class ModelNode(Node):
+class ModelNode(ChainNode):
     """The energy_model node: the streaming backward energy model, one step per DriveSample.
 
     Progress (read by the in-process pipeline): ``received`` drive samples, ``accepted`` ones
@@ -227,19 +227,12 @@ class ModelNode(Node):
         self._cal_pub = self._ol_pub = None
         if self.mode != 'off':
             self._cal_pub = self.create_publisher(ModelCalibration, 'model_calibration', qos)
-            self.create_subscription(
-                BatteryState,
-                'pack/battery_state',
-                guarded(self, self.counters, self._on_measurement),
-                qos,
-            )
+            self.subscribe(BatteryState, 'pack/battery_state', self._on_measurement, qos)
         if self.mode == 'apply':
             self._ol_pub = self.create_publisher(
                 BatteryState, 'model/open_loop/battery_state', qos
             )
-        self.create_subscription(
-            DriveSample, 'drive_sample', guarded(self, self.counters, self._on_sample), qos
-        )
+        self.subscribe(DriveSample, 'drive_sample', self._on_sample, qos)
         self.create_service(Trigger, '~/reset', guarded(self, self.counters, self._on_reset))
         self.received = 0
         self._limits_seen = 0
@@ -302,7 +295,12 @@ class ModelNode(Node):
 
     def _note(self, level: str, text: str) -> None:
         log = self.get_logger()
-        (log.warn if level == 'warn' else log.info)(text)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        # (ValueError 'Logger severity cannot be changed between calls')
+        if level == 'warn':
+            log.warn(text)
+        else:
+            log.info(text)
         diag = getattr(self, 'diag', None)
         if diag is not None:
             diag.poke()

@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 from typing import List, Optional
 
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 
@@ -45,6 +44,7 @@ from bev_energy_model.core.pack import PackTruthParams, TruthPack
 from bev_energy_model.core.vehicle import PresetError, load_vehicle
 from bev_energy_model.nodes.common import (
     START_PARAMS,
+    ChainNode,
     Counters,
     Param,
     ParamSet,
@@ -159,7 +159,7 @@ PARAMS = [
 PARAMS += START_PARAMS
 
 
-class PackSimNode(Node):
+class PackSimNode(ChainNode):
     """The pack_sim node: a truth battery driven by the model's power demand, noisy sensors."""
 
     def __init__(self, name: str = 'pack_sim', **kwargs):
@@ -189,9 +189,7 @@ class PackSimNode(Node):
         qos = data_qos(p['qos_depth'])
         self._bs_pub = self.create_publisher(BatteryState, 'pack/battery_state', qos)
         self._truth_pub = self.create_publisher(PackTruth, 'pack/truth', qos)
-        self.create_subscription(
-            PowertrainState, 'powertrain_state', guarded(self, self.counters, self._on_state), qos
-        )
+        self.subscribe(PowertrainState, 'powertrain_state', self._on_state, qos)
         self.create_service(Trigger, '~/reset', guarded(self, self.counters, self._on_reset))
         self.steps = 0
         self.received = 0

@@ -469,6 +469,7 @@ def _assemble(
         monitor = Monitor(status_topic=source.status.split(':')[0], **kw)
         executor = SingleThreadedExecutor(**kw)
         pipe = Pipeline(nodes, monitor, executor, **pipeline_kw)
+        pipe.wire_sources()  # before anything spins: only our publishers' messages are taken
         # another pipeline on this domain would feed ours (and ours it): refuse before any of
         # our nodes spins - nothing of ours answers a foreign message or feeds the other one
         # (runner.py, cross-talk)

@@ -39,7 +39,14 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 import rclpy
 from rclpy.node import Node
 
-from bev_energy_model.nodes.common import StartupError, data_qos, latched_qos, stamp_to_s
+from bev_energy_model.nodes.common import (
+    ChainNode,
+    Counters,
+    StartupError,
+    data_qos,
+    latched_qos,
+    stamp_to_s,
+)
 from bev_energy_model.pipeline.watch import (
     FOREIGN_TOLERANCE_S,
     GRAPH_CHECK_S,
@@ -60,7 +67,7 @@ from bev_msgs.msg import (
 RECORDER_POLL_S = 0.005
 
 
-class Monitor(Node):
+class Monitor(ChainNode):
     """Counts what each stage published and keeps what the summary needs (first and last
     powertrain state, pack truth and SOC estimate, the last totals and range, the source's
     latched status on ``status_topic``)."""
@@ -69,6 +76,7 @@ class Monitor(Node):
         self, qos_depth: int = 10000, status_topic: str = 'cycle_player/status', **kwargs
     ):
         super().__init__('pipeline_monitor', **kwargs)
+        self.counters = Counters()  # callback exceptions (the guard of ChainNode.subscribe)
         qos = data_qos(qos_depth)
         self.states = 0
         self.truths = 0
@@ -84,12 +92,12 @@ class Monitor(Node):
         self.last_estimate: Optional[SocEstimate] = None
         self.last_range: Optional[RangeEstimate] = None
         self.status: Optional[CycleStatus] = None
-        self.create_subscription(PowertrainState, 'powertrain_state', self._on_state, qos)
-        self.create_subscription(PackTruth, 'pack/truth', self._on_truth, qos)
-        self.create_subscription(EnergyTotals, 'energy_totals', self._on_totals, qos)
-        self.create_subscription(CycleStatus, status_topic, self._on_status, latched_qos())
-        self.create_subscription(SocEstimate, 'soc_estimate', self._on_estimate, qos)
-        self.create_subscription(RangeEstimate, 'range_estimate', self._on_range, qos)
+        self.subscribe(PowertrainState, 'powertrain_state', self._on_state, qos)
+        self.subscribe(PackTruth, 'pack/truth', self._on_truth, qos)
+        self.subscribe(EnergyTotals, 'energy_totals', self._on_totals, qos)
+        self.subscribe(CycleStatus, status_topic, self._on_status, latched_qos(), latched=True)
+        self.subscribe(SocEstimate, 'soc_estimate', self._on_estimate, qos)
+        self.subscribe(RangeEstimate, 'range_estimate', self._on_range, qos)
 
     def _on_estimate(self, msg):
         self.estimates += 1
@@ -378,6 +386,9 @@ class Pipeline(ChainWatch):
             out['error'] = self.error
         if self.foreign_seen:
             out['foreign_publishers_seen_s'] = self.foreign_seen
+        dropped = self.foreign_messages()
+        if dropped:  # by node and topic: messages of another process, dropped unused
+            out['foreign_messages_dropped'] = dropped
         # resets and time-base restarts: the totals below are those since the last reset
         segs = [dict(x) for x in model.segments]
         cur = model.segment_totals()

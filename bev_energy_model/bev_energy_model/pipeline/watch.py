@@ -15,9 +15,13 @@ threshold.  A stall ends the run at once with an error that says which stage sto
 
 Cross-talk: two pipelines on one ROS_DOMAIN_ID feed each other.  Before the source starts and
 every :data:`GRAPH_CHECK_S` while it runs, every topic our nodes publish is checked for
-publishers that are not ours (the graph's count above our own), and the model / pack / EKF must
-not receive more than our upstream stages published; either ends the run with one error naming
-the topic and how to isolate (a ROS_DOMAIN_ID of its own).
+publishers that are not ours (the graph's count above our own).  Each message is checked too:
+:meth:`ChainWatch.wire_sources` restricts every subscription of our stages and of the monitor
+to our own publisher on its topic (``nodes.common.SourceCheck``: the DDS writer's sample number
+tells ours from another process's), so a message of another pipeline is dropped unused, however
+late discovery showed its publisher; and the model / pack / EKF must not receive more than our
+upstream stages published.  Any of these ends the run with one error naming the topic and how to
+isolate (a ROS_DOMAIN_ID of its own).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import os
 import time
 from typing import Dict, List, Optional, Tuple
 
-from bev_energy_model.nodes.common import StartupError
+from bev_energy_model.nodes.common import CountedPublisher, StartupError
 
 #: no progress of any stage for this long while work is outstanding is a stall [s]
 STALL_S = 5.0
@@ -184,8 +188,43 @@ class ChainWatch:
             'second pipeline that refused to start?); none of its messages reached this run'
         )
 
+    def _chain_nodes(self) -> list:
+        return list(self.nodes.values()) + [self.monitor]
+
+    def wire_sources(self) -> None:
+        """Let every subscription of our nodes take only our own publisher's messages on its
+        topic (``nodes.common.SourceCheck``); topics no node of ours publishes on (a plan or
+        command from outside) and topics with two of ours stay open."""
+        ours: Dict[str, list] = {}
+        for n in self._chain_nodes():
+            for pub in n.publishers:
+                if isinstance(pub, CountedPublisher):
+                    ours.setdefault(pub.topic_name, []).append(pub)
+        for n in self._chain_nodes():
+            for chk in getattr(n, 'source_checks', ()):
+                pubs = ours.get(chk.topic, [])
+                chk.pub = pubs[0] if len(pubs) == 1 else None
+
+    def foreign_messages(self) -> Dict[str, Dict[str, int]]:
+        """Messages our nodes dropped as not ours, by node and topic (empty: none)."""
+        out: Dict[str, Dict[str, int]] = {}
+        for n in self._chain_nodes():
+            for chk in getattr(n, 'source_checks', ()):
+                if chk.foreign:
+                    out.setdefault(n.get_name(), {})[chk.topic] = chk.foreign
+        return out
+
     def _foreign_samples(self) -> Optional[str]:
-        """A stage that received more than our upstream stage published: not ours."""
+        """A message a stage dropped as not ours, or a stage that received more than our
+        upstream stage published: another process publishes on our topics."""
+        for n in self._chain_nodes():
+            for chk in getattr(n, 'source_checks', ()):
+                if chk.foreign:
+                    return (
+                        f'another process publishes on {chk.topic}: {n.get_name()} received '
+                        f'{chk.foreign} message(s) there that this pipeline did not publish '
+                        f'(dropped, none used) - {ISOLATE_HINT}'
+                    )
         model = self.nodes['energy_model']
         checks = [('drive_sample', model.received, self.published(), 'energy_model')]
         pack = self.nodes.get('pack_sim')

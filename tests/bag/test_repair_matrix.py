@@ -318,6 +318,35 @@ def test_a_damaged_summary_name_is_not_written(tmp_path, original):
     assert any('not in metadata.yaml' in n for n in rep.notes)
 
 
+@pytest.mark.parametrize('hash_intact', [True, False])
+def test_a_damaged_summary_schema_is_not_written(tmp_path, original, hash_intact):
+    """The first chunk (the schema records) lost and a byte of the DriveSample definition flipped
+    in the summary (a clean-clone CI run's random damage: ``bool h`s_aux_power`` made the whole
+    repaired bag unreadable).  With the bag's type hash intact the installed definition (that
+    hash's) is written and every message of the intact chunks kept; with the hash damaged too
+    the definition cannot be verified: its messages are counted, never written with it."""
+    _, data, chunks, summary = original
+    b = bytearray(data)
+    off, length, _ = chunks[0]
+    b[off + length // 2] ^= 0xFF
+    start = struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
+    at = data.index(b'bool has_aux_power', start)
+    b[at + 6] ^= 0x01  # 'h`s_aux_power'
+    if not hash_intact:
+        h = data.index(b'RIHS01_', start)
+        b[h + 10] ^= 0x01
+    rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)  # readable
+    assert set(got) <= set(_all(chunks))
+    n_drive = sum(1 for k, c in enumerate(chunks) if k for m in c[2] if m[0] == '/drive_sample')
+    topics = {t for t, _, _ in got}
+    if hash_intact:
+        assert set(got) == set(_expect(chunks, {0})) and rep.orphans == 0
+        assert any('the installed one written' in n for n in rep.notes), rep.notes
+    else:
+        assert '/drive_sample' not in topics and rep.orphans >= n_drive
+        assert any('cannot be verified' in n for n in rep.notes), rep.notes
+
+
 @given(
     flips=st.lists(
         st.tuples(st.floats(min_value=0.0, max_value=0.999), st.integers(1, 255)),

@@ -170,6 +170,27 @@ def test_contract_and_sanity():
         checkpoint_indices(tr.distance_m, [1.0])
 
 
+def test_a_speed_glitch_is_left_out_as_the_model_node_leaves_it():
+    """A drop of the logged speed within one sample (TripB02's kind: beyond the model's 15 m/s^2)
+    made the forecast fail on the whole trip (the vectorized model refuses it); now the samples
+    the model's input rules reject are left out, counted, and the forecast is the one of the
+    drive without them."""
+    tr = sim_trip()
+    v = tr.speed_mps.copy()
+    k = int(np.argmax(v > 15.0)) + 40
+    v[k] = 0.2 * v[k]  # the speed signal drops for one sample
+    glitched = replace(tr, speed_mps=v)
+    with pytest.raises(ValueError, match='acceleration'):
+        simulate(VEH, glitched.time_s, glitched.speed_mps)
+    clean, dropped = glitched.model_accepted()
+    assert dropped >= 1 and len(clean) == len(tr) - dropped
+    assert tr.model_accepted() == (tr, 0)
+    a = forecast_trip(VEH, glitched, [0.4]).as_dict()
+    b = forecast_trip(VEH, clean, [0.4]).as_dict()
+    assert a['rejected_samples'] == dropped and b['rejected_samples'] == 0
+    assert a['checkpoints'] == b['checkpoints']
+
+
 def test_helpers():
     t = np.arange(0.0, 100.0, 0.1)
     x = np.where(t >= 50.0, 1.0, 0.0)

@@ -26,6 +26,7 @@ from bev_energy_model.core.inputs import (
     MAX_GAP_S,
     REASONS,
     InputError,
+    accepted_mask,
     check_arrays,
     check_sample,
 )
@@ -161,6 +162,52 @@ def test_check_arrays_finds_the_first_sample_the_step_refuses(steps):
     except InputError as exc:
         got = exc.index
     assert got == first
+
+
+@PROPS
+@given(
+    steps=st.lists(
+        st.tuples(st.floats(1e-3, 5.0), st.floats(-30.0, 30.0), st.floats(-0.4, 0.4)),
+        min_size=1,
+        max_size=60,
+    ),
+    aux=st.booleans(),
+)
+def test_accepted_mask_is_what_the_streaming_model_takes(steps, aux):
+    """accepted_mask marks exactly the samples StreamingModel.step (the model node's step)
+    accepts when fed every sample in order, each checked against the last accepted one."""
+    t, v, g = [0.0], [10.0], [0.0]
+    for dt, dv, grade in steps:
+        t.append(t[-1] + dt)
+        v.append(max(-1.0, v[-1] + dv))
+        g.append(grade)
+    a = [(-50.0 if k % 7 == 3 else 500.0) for k in range(len(t))] if aux else None
+    m = StreamingModel(BASE, soc0=0.8)
+    want = []
+    for k in range(len(t)):
+        try:
+            m.step(t[k], v[k], g[k], None if a is None else a[k])
+            want.append(True)
+        except InputError:
+            want.append(False)
+    got = accepted_mask(L, t, v, g, a)
+    assert got.tolist() == want
+
+
+def test_accepted_mask_after_a_speed_glitch():
+    """A speed signal that drops for one sample (TripB02: 9.8 -> 1.4 m/s within 0.1 s): the
+    drop is rejected, and a later sample is judged against the last accepted one (15 m/s^2
+    times the time since it), not against its rejected neighbour."""
+    t = np.arange(5) * 0.1
+    assert accepted_mask(L, t, [9.8, 9.8, 1.4, 9.8, 9.8]).tolist() == [1, 1, 0, 1, 1]
+    t = np.arange(12) * 0.1
+    v = [9.8, 9.8, 1.4, 2.0, 3.0, 5.0, 8.5, 9.6, 9.7, 9.7, 9.8, 9.8]
+    # from 9.8 at 0.1 s: 1.4 (8.4 > 1.5), 2.0 (7.8 > 3.0), 3.0 (6.8 > 4.5) out, 5.0 in
+    # (4.8 <= 6.0); from 5.0 at 0.5 s: 8.5 (3.5 > 1.5), 9.6 (4.6 > 3.0), 9.7 (4.7 > 4.5) out,
+    # 9.7 at 0.9 s in (4.7 <= 6.0)
+    want = [1, 1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 1]
+    assert accepted_mask(L, t, v).tolist() == [bool(x) for x in want]
+    assert accepted_mask(L, t[:2], v[:2]).all()
 
 
 def test_gap_limit_is_a_documented_constant():

@@ -42,6 +42,7 @@ import logging
 import mmap
 import os
 from pathlib import Path
+import re
 import struct
 from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 import zlib
@@ -288,6 +289,7 @@ def _scan(buf, size: int, rep: RepairReport, info: Optional[Dict[str, Any]] = No
         pos = ce
     _index_pass(buf, data_limit, index, seen, spans, sc, rep)
     _confirm_summary_channels(sc, info or {}, rep)
+    _confirm_summary_schemas(sc, rep)
     if not data_end and not rep.truncated and summary.start is None:
         _truncated(rep, sc, rep.stop_reason or 'no data end, summary or footer')
     _name_lost(sc, rep)
@@ -323,6 +325,74 @@ def _confirm_summary_channels(sc: _Scan, info: Dict[str, Any], rep: RepairReport
                 f'channel #{cid} {ch.topic!r} of the summary (CRC mismatch) is not in '
                 'metadata.yaml: not used (its messages are counted, not named)'
             )
+
+
+#: a field or constant line of a ``ros2msg`` definition (comments stripped): type, name and,
+#: for a constant, ``=`` and a value
+_MSGDEF_LINE = re.compile(
+    r'^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*){0,2}(<=\d+)?(\[(<=)?\d*\])?'
+    r'\s+[A-Za-z][A-Za-z0-9_]*(\s*=.*|\s+\S.*)?$'
+)
+
+
+def _msgdef_parses(text: str) -> bool:
+    """Every non-comment line of every section is a field or a constant."""
+    for part in re.split(r'^=+\s*$', text, flags=re.M):
+        for ln in part.splitlines():
+            ln = ln.split('#', 1)[0].strip()
+            if ln and not ln.startswith('MSG:') and not _MSGDEF_LINE.match(ln):
+                return False
+    return True
+
+
+def _confirm_summary_schemas(sc: _Scan, rep: RepairReport) -> None:
+    """A schema whose only copy is in a summary that failed its CRC may carry a flipped byte in
+    its text (measured by tests/bag/test_repair_matrix.py's random damage: ``bool h`s_aux_power``
+    made the whole repaired bag unreadable).  Such a schema is written as this installation
+    defines the type when the bag's type hash for it is the installed one; kept as it is when
+    its fields are the installed ones, or (type not installed) when every line still reads as a
+    field; otherwise not used (its messages are counted, never written under a definition that
+    does not read)."""
+    from bev_energy_model.bag import schema as schemas
+    from bev_energy_model.bag.verify import definition_fields
+
+    s = sc.summary
+    if s.crc_ok is not False or not s.schemas:
+        return
+    chans = {ch.schema_id: ch for ch in list(s.channels.values()) + list(sc.channels.values())}
+    for sid, sch in list(s.schemas.items()):
+        if sid in sc.schemas or sid not in chans or sch.encoding not in ('ros2msg', ''):
+            continue  # a kept chunk defines it, no channel uses it, or not a .msg text
+        text = sch.data.decode('utf-8', 'replace')
+        try:
+            installed = schemas.full_text(sch.name)
+            ours = schemas.type_hash(sch.name)
+        except (schemas.SchemaError, ValueError, OSError):
+            installed, ours = None, ''
+        bag_hash = chans[sid].metadata.get('topic_type_hash', '')
+        if installed is not None and ours and bag_hash == ours:
+            if text != installed:
+                s.schemas[sid] = Schema(sid, sch.name, 'ros2msg', installed.encode('utf-8'))
+                rep.notes.append(
+                    f'schema #{sid} {sch.name} of the summary (CRC mismatch) differs from the '
+                    "installed definition that has the bag's type hash: the installed one written"
+                )
+            continue
+        if installed is not None and definition_fields(text, sch.name) == definition_fields(
+            installed, sch.name
+        ):
+            continue  # the installed fields; at most a comment differs
+        if installed is None and _msgdef_parses(text):
+            rep.notes.append(
+                f'schema #{sid} {sch.name} of the summary (CRC mismatch): not installed here, '
+                'its text reads as a definition; used unverified'
+            )
+            continue
+        del s.schemas[sid]
+        rep.notes.append(
+            f'schema #{sid} {sch.name} of the summary (CRC mismatch) is not the installed '
+            'definition and cannot be verified: not used (its messages are counted, not written)'
+        )
 
 
 def _take_chunk(buf, pos: int, limit: int, indexed: bool, sc: _Scan, rep: RepairReport):

@@ -435,3 +435,8 @@ def _print_table(fc, trip) -> None:
         "the basis of the vehicle's capacity; rolling/aero: calibrated factors on the preset; "
         'aux W: unlogged aux draw'
     )
+    if fc.rejected_samples:
+        print(
+            f'  {fc.rejected_samples} samples left out: the model rejects them by its input rules '
+            '(e.g. a glitch of the speed signal; the model node would too)'
+        )

@@ -164,11 +164,14 @@ class TripForecast:
     vehicle: str
     checkpoints: List[Checkpoint]
     route: str = 'actual'
+    #: samples left out because the model's input rules reject them (``TripData.model_accepted``)
+    rejected_samples: int = 0
 
     def as_dict(self) -> Dict[str, object]:
         return {
             'trip': self.trip,
             'route': self.route,
+            'rejected_samples': self.rejected_samples,
             'calibrated': self.calibrated,
             'vehicle': self.vehicle,
             'checkpoints': [c.as_dict() for c in self.checkpoints],
@@ -252,9 +255,12 @@ def forecast_trip(
     what is left (``core.route.plan_from_trace`` with ``segment_m``: its segments' lengths,
     elevations, mean speeds and stops, not the trace) through ``core.arrival.ArrivalEstimator``
     with the checkpoint's calibration, SOC and HVAC belief (``profile``: a
-    ``core.route.ProfileConfig``, default its defaults)."""
+    ``core.route.ProfileConfig``, default its defaults).  The drive is the one the model node
+    models: samples its input rules reject (a glitch of the speed signal) are left out of the
+    whole forecast, as counted in ``rejected_samples`` (``TripData.model_accepted``)."""
     if route not in ('actual', 'plan'):
         raise ValueError(f"route must be 'actual' or 'plan', got {route!r}")
+    trip, rejected = trip.model_accepted()
     ekf_vehicle = vehicle if ekf_vehicle is None else ekf_vehicle
     ks = checkpoint_indices(trip.distance_m, fractions)
     t, v, th = trip.time_s, trip.speed_mps, trip.grade_rad
@@ -309,7 +315,7 @@ def forecast_trip(
                 float(hv_now[k]),
             )
         )
-    return TripForecast(trip.name, calibrate, vehicle.name, cps, route)
+    return TripForecast(trip.name, calibrate, vehicle.name, cps, route, rejected)
 
 
 class _Planner:

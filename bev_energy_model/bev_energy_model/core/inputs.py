@@ -56,6 +56,7 @@ __all__ = [
     'parse_integer',
     'check_sample',
     'check_arrays',
+    'accepted_mask',
     'check_size',
     'estimate_samples',
 ]
@@ -250,6 +251,47 @@ def check_arrays(
     if why is None:  # cannot happen: both express the same rules
         why = ('non_finite', 'invalid sample')
     raise InputError(why[0], why[1], k)
+
+
+def accepted_mask(
+    limits: InputLimits, t: Sequence[float], v: Sequence[float], g=None, aux=None
+) -> np.ndarray:
+    """The samples the model accepts, in order (bool per sample): each is checked
+    (:func:`check_sample`) against the last *accepted* one, as ``ModelStage.sample`` and
+    ``StreamingModel.step`` do, so that an offline run over ``t[mask]`` sees what the model node
+    modelled.  (The node's own time-base handling - a reset when the time jumps back, a restart
+    after a gap - is not part of the rules: a stamp that does not increase is rejected here.)
+    One vectorized pass when every sample passes; else a scalar pass from the first rejected
+    sample on (~1.5 us per sample)."""
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    n = t.shape[0]
+    ok = np.ones(n, dtype=bool)
+    try:
+        check_arrays(limits, t, v, g, aux)
+        return ok
+    except InputError as exc:
+        k0 = int(exc.index)
+    ga = np.zeros(n) if g is None else np.broadcast_to(np.asarray(g, dtype=float), (n,))
+    aa = None if aux is None else np.broadcast_to(np.asarray(aux, dtype=float), (n,))
+    tl, vl, gl = t.tolist(), v.tolist(), ga.tolist()
+    al = None if aa is None else aa.tolist()
+    last = k0 - 1  # every sample before k0 passed, each against its predecessor
+    for k in range(k0, n):
+        why = check_sample(
+            limits,
+            tl[k],
+            vl[k],
+            gl[k],
+            None if al is None else al[k],
+            tl[last] if last >= 0 else None,
+            vl[last] if last >= 0 else None,
+        )
+        if why is None:
+            last = k
+        else:
+            ok[k] = False
+    return ok
 
 
 def estimate_samples(duration_s: float, rate_hz: Optional[float], rows: int, repeat: int = 1):

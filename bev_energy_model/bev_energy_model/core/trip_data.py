@@ -5,9 +5,9 @@ HVAC and temperatures of a TUM trip or a bag), the HVAC draw the forecast believ
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -62,6 +62,26 @@ class TripData:
 
     def __len__(self) -> int:
         return int(self.time_s.size)
+
+    def model_accepted(self, limits=None) -> Tuple[TripData, int]:
+        """The drive as the model node models it: without the samples its input rules reject
+        (``core.inputs.accepted_mask`` with ``limits``, default the node's defaults; e.g.
+        TripB02's speed signal drops twice within 0.1 s, and the ~7 samples after each drop are
+        rejected as accel_too_large), and how many were left out.  ``self`` when none is."""
+        from .inputs import DEFAULT_LIMITS, accepted_mask
+
+        lim = DEFAULT_LIMITS if limits is None else limits
+        ok = accepted_mask(lim, self.time_s, self.speed_mps, self.grade_rad, self.aux_power_w)
+        dropped = int(ok.size - np.count_nonzero(ok))
+        if not dropped:
+            return self, 0
+        if np.count_nonzero(ok) < 2:
+            raise ValueError(f'{self.name}: fewer than 2 samples the model accepts')
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, a in kw.items():
+            if isinstance(a, np.ndarray):
+                kw[name] = a[ok]
+        return TripData(**kw), dropped
 
     @property
     def battery_power_w(self) -> np.ndarray:

@@ -157,8 +157,14 @@ def test_two_signals_in_quick_succession_finish_the_bag(tmp_path, signals):
         (started,) = [n for n in names if f'{n} received: shutting down' in log] or [None]
         assert started is not None, log
         (other,) = names - {started}
-        assert f'{other} received again (signal 2)' in log, log
-        assert f'shut down: {started} (2 signals' in log, log
+        if f'{other} received again (signal 2)' in log:
+            assert f'shut down: {started} (2 signals' in log, log
+        else:
+            # the second came when the shutdown was over: on this loaded 2-core machine the
+            # test process was once not scheduled between the two sends while the recorder
+            # finished the bag in 9 ms (a clean-clone CI run); the deterministic cases below
+            # put a signal inside the shutdown
+            assert log.rstrip().endswith(f'shut down: {started}'), log
     else:
         # (two of the same signal sent back to back may reach the process as one: the kernel
         # keeps one pending signal of each kind)

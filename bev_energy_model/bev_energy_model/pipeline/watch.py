@@ -200,31 +200,32 @@ class ChainWatch:
             for pub in n.publishers:
                 if isinstance(pub, CountedPublisher):
                     ours.setdefault(pub.topic_name, []).append(pub)
+        checks = []
         for n in self._chain_nodes():
             for chk in getattr(n, 'source_checks', ()):
                 pubs = ours.get(chk.topic, [])
                 chk.pub = pubs[0] if len(pubs) == 1 else None
+                checks.append((n.get_name(), chk))
+        self._checks = checks  # (node name, check): read every iteration of the run loop
 
     def foreign_messages(self) -> Dict[str, Dict[str, int]]:
         """Messages our nodes dropped as not ours, by node and topic (empty: none)."""
         out: Dict[str, Dict[str, int]] = {}
-        for n in self._chain_nodes():
-            for chk in getattr(n, 'source_checks', ()):
-                if chk.foreign:
-                    out.setdefault(n.get_name(), {})[chk.topic] = chk.foreign
+        for name, chk in getattr(self, '_checks', ()):
+            if chk.foreign:
+                out.setdefault(name, {})[chk.topic] = chk.foreign
         return out
 
     def _foreign_samples(self) -> Optional[str]:
         """A message a stage dropped as not ours, or a stage that received more than our
         upstream stage published: another process publishes on our topics."""
-        for n in self._chain_nodes():
-            for chk in getattr(n, 'source_checks', ()):
-                if chk.foreign:
-                    return (
-                        f'another process publishes on {chk.topic}: {n.get_name()} received '
-                        f'{chk.foreign} message(s) there that this pipeline did not publish '
-                        f'(dropped, none used) - {ISOLATE_HINT}'
-                    )
+        for name, chk in getattr(self, '_checks', ()):
+            if chk.foreign:
+                return (
+                    f'another process publishes on {chk.topic}: {name} received '
+                    f'{chk.foreign} message(s) there that this pipeline did not publish '
+                    f'(dropped, none used) - {ISOLATE_HINT}'
+                )
         model = self.nodes['energy_model']
         checks = [('drive_sample', model.received, self.published(), 'energy_model')]
         pack = self.nodes.get('pack_sim')

@@ -298,15 +298,21 @@ def test_an_opcode_that_reads_as_the_end_of_the_data_loses_no_chunk(tmp_path, or
     assert got == _all(chunks) and not rep.lost
 
 
+def _first_chunk_lost(data, chunks):
+    """A copy of the bag with a byte of the first chunk (its schema and channel records)
+    flipped, and where the summary section starts (the footer's summary_start)."""
+    b = bytearray(data)
+    off, length, _ = chunks[0]
+    b[off + length // 2] ^= 0xFF
+    return b, struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
+
+
 def test_a_damaged_summary_name_is_not_written(tmp_path, original):
     """The first chunk (the channel records) lost and a topic name flipped in the summary (its
     CRC then fails): the messages of that channel are counted as dropped, not written under the
     damaged name; metadata.yaml confirms the others."""
     _, data, chunks, summary = original
-    b = bytearray(data)
-    off, length, _ = chunks[0]
-    b[off + length // 2] ^= 0xFF
-    start = struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
+    b, start = _first_chunk_lost(data, chunks)
     at = data.index(b'/drive_sample', start)
     b[at + 2] ^= 0x20  # '/dRive_sample'
     rep, got = _repair(_damaged(tmp_path, original, bytes(b)), tmp_path)
@@ -326,10 +332,7 @@ def test_a_damaged_summary_schema_is_not_written(tmp_path, original, hash_intact
     hash's) is written and every message of the intact chunks kept; with the hash damaged too
     the definition cannot be verified: its messages are counted, never written with it."""
     _, data, chunks, summary = original
-    b = bytearray(data)
-    off, length, _ = chunks[0]
-    b[off + length // 2] ^= 0xFF
-    start = struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
+    b, start = _first_chunk_lost(data, chunks)
     at = data.index(b'bool has_aux_power', start)
     b[at + 6] ^= 0x01  # 'h`s_aux_power'
     if not hash_intact:

@@ -131,6 +131,16 @@ def test_every_path_agrees_on_any_sample(first_v, nxt):
     assert cyc == (why is None)
 
 
+def _trace(steps):
+    """(t, v, g) lists from (dt, dv, grade) steps after a first sample at 0 s, 10 m/s."""
+    t, v, g = [0.0], [10.0], [0.0]
+    for dt, dv, grade in steps:
+        t.append(t[-1] + dt)
+        v.append(max(-1.0, v[-1] + dv))
+        g.append(grade)
+    return t, v, g
+
+
 @PROPS
 @given(
     steps=st.lists(
@@ -141,11 +151,7 @@ def test_every_path_agrees_on_any_sample(first_v, nxt):
 )
 def test_check_arrays_finds_the_first_sample_the_step_refuses(steps):
     """The vectorized check and the per-sample rule pick the same first bad sample."""
-    t, v, g = [0.0], [10.0], [0.0]
-    for dt, dv, grade in steps:
-        t.append(t[-1] + dt)
-        v.append(max(-1.0, v[-1] + dv))
-        g.append(grade)
+    t, v, g = _trace(steps)
     first = next(
         (
             k
@@ -176,11 +182,7 @@ def test_check_arrays_finds_the_first_sample_the_step_refuses(steps):
 def test_accepted_mask_is_what_the_streaming_model_takes(steps, aux):
     """accepted_mask marks exactly the samples StreamingModel.step (the model node's step)
     accepts when fed every sample in order, each checked against the last accepted one."""
-    t, v, g = [0.0], [10.0], [0.0]
-    for dt, dv, grade in steps:
-        t.append(t[-1] + dt)
-        v.append(max(-1.0, v[-1] + dv))
-        g.append(grade)
+    t, v, g = _trace(steps)
     a = [(-50.0 if k % 7 == 3 else 500.0) for k in range(len(t))] if aux else None
     m = StreamingModel(BASE, soc0=0.8)
     want = []

@@ -3,9 +3,10 @@
 (core/forecast.py, ``bev forecast``).
 
     PYTHONPATH=bev_energy_model python validate/validate_forecast.py \\
-        [--part real|sim|design|hvac|noise|all] [--data DIR]
+        [--part real|sim|oracle|design|hvac|noise|prior|variants|persistence|all] [--data DIR]
 
-(all = sim, real, design, hvac: what ``make validate`` runs; noise is slow and separate)
+(all = sim, real, oracle, design, hvac: what ``make validate`` runs; the others are slow or
+separate)
 
 real:   every shared TUM trip of >= 5 km: at the 20/40/60 % checkpoints the calibrated forecast,
         open loop (``--no-calibration``) and history only (Wh/km so far x remaining km) against
@@ -14,11 +15,19 @@ real:   every shared TUM trip of >= 5 km: at the 20/40/60 % checkpoints the cali
         at the checkpoint and the part of the predicted energy (with the BMS SoC at the
         checkpoint as an ORACLE start, labelled so).  FIT and HELD-OUT trips apart; the issue's
         targets on the held-out ones.
+oracle: what the model could do at best: per trip and checkpoint the energy ahead with the
+        logged HVAC ahead by open loop, by the calibration at the checkpoint and by an ORACLE -
+        the calibration's state at the END of the drive (it saw the rest's measured power), its
+        transients' clocks and height error taken at the checkpoint - and by the checkpoint's
+        calibration with only the ORACLE's road-load factors.  Where the ORACLE misses, the
+        model's structure (or the log) is the limit; where only the causal one does, what the
+        drive so far tells about the rest.
 sim:    a truth vehicle that differs from the preset (c_rr x 1.3, C_d A x 0.85, +150 kg, +500 W
         aux, the aged pack of ``bev run`` with its sensor noise and 0.5 A current bias) on
         UDDS/HWFET/US06 x2 with hills, the grade seen through a noisy GPS elevation conditioned as
-        core.tum does: convergence of the identifiable combinations, 3 sigma consistency, and
-        aux steps mid-drive (city and motorway).
+        core.tum does: convergence of the identifiable combinations, 3 sigma consistency, aux
+        steps mid-drive (city and motorway), and a 30 m climb the GPS height does not show (what
+        the calibration carries away from it).
 design: the Kalman filter against recursive least squares with exponential forgetting, and the
         battery-side regressors against wheel-side ones, on the fit trips and in simulation.
 hvac:   the fit of core.forecast.HvacBelief on the fit trips (prints the four constants).
@@ -352,6 +361,138 @@ def part_real(data: Path) -> Dict:
 
 
 # ------------------------------------------------------------------------------------------
+# what the model could do at best: the calibration of the whole drive as an ORACLE
+def _energy_ahead_wh(veh, cfg, tr, k, hvac_ahead_w, soc0, tb_c, cal, calibrated=True) -> float:
+    from bev_energy_model.core.forecast import predict_energy
+
+    return predict_energy(
+        veh,
+        cal,
+        tr.time_s[k:],
+        tr.speed_mps[k:],
+        tr.grade_rad[k:],
+        hvac_ahead_w,
+        soc0,
+        0.0,
+        tb_c,
+        cfg,
+        calibrated,
+    ).energy_wh
+
+
+def oracle_rows(trips: Dict[str, TripData], cfg: Optional[ForecastConfig] = None):
+    """Per trip and checkpoint: the energy ahead predicted with the logged HVAC ahead (known, so
+    only the road load, drivetrain and unlogged loads are left) by open loop, by the calibration
+    at the checkpoint (causal, as ``bev forecast``) and by an ORACLE - the calibration's state at
+    the END of the drive (it has seen the measured power of the whole rest), its transients'
+    clocks and its GPS height error taken at the checkpoint and at the end: what the same model
+    with the best corrections the estimator can find for this drive predicts; and the causal
+    state with only the ORACLE's road-load factors (rolling, aero, mass).  Returns rows
+    ``(trip, group, fraction, measured_wh, open_wh, causal_wh, oracle_wh, oracle_road_wh)``."""
+    from bev_energy_model.core.forecast import (
+        _ekf_start_soc,
+        _ffill,
+        _prior_calibration,
+        checkpoint_indices,
+    )
+
+    cfg = cfg or ForecastConfig()
+    veh = vehicle()
+    out = []
+    for name, tr in trips.items():
+        if tr.distance_m[-1] / 1000.0 < MIN_KM or name in EXCLUDED:
+            continue
+        tr, _ = tr.model_accepted()
+        ks = checkpoint_indices(tr.distance_m, FRACTIONS)
+        n = tr.time_s.size
+        tb = _ffill(tr.battery_temperature_c, 25.0)
+        soc0 = _ekf_start_soc(veh, cfg, tr)
+        ref = simulate(
+            veh,
+            tr.time_s,
+            tr.speed_mps,
+            grade_rad=tr.grade_rad,
+            aux_power_w=tr.aux_power_w,
+            soc0=soc0,
+            battery_temperature_c=tb,
+        )
+        run = run_calibration(veh, ref, tr.battery_power_w, cfg.calibration, list(ks) + [n - 1])
+        end = run.snapshots[n - 1]
+        for f, k in zip(FRACTIONS, ks):
+            now = run.snapshots[k]
+            vals = dict(end.values)
+            if 'height_m' in vals:  # the height error's change from here to the end
+                vals['height_m'] = now.values['height_m'] - end.values['height_m']
+            oracle = replace(
+                end,
+                values=vals,
+                distance_since_start_m=now.distance_since_start_m,
+                time_since_start_s=now.time_since_start_s,
+            )
+            hv = np.nan_to_num(tr.hvac_power_w[k:])
+            args = (veh, cfg, tr, k, hv, soc0, float(tb[k]))
+            prior = _prior_calibration(veh, cfg, ref, k)
+            road = dict(now.values)  # the causal state with the ORACLE's road-load factors
+            for n_ in ('rolling', 'aero', 'mass'):
+                if n_ in road:
+                    road[n_] = end.values[n_]
+            out.append(
+                (
+                    name,
+                    group(name),
+                    float(f),
+                    measured_energy_after_wh(tr, k),
+                    _energy_ahead_wh(*args, prior, calibrated=False),
+                    _energy_ahead_wh(*args, now),
+                    _energy_ahead_wh(*args, oracle),
+                    _energy_ahead_wh(*args, replace(now, values=road)),
+                )
+            )
+    return out
+
+
+def part_oracle(data: Path) -> Dict:
+    """How close the model can come at all: the ORACLE calibration (see oracle_rows) against the
+    causal one and open loop, all three with the logged HVAC ahead.  If the oracle misses a
+    target, no causal estimator of these corrections can meet it on these trips."""
+    print(f'== what the model could do at best (ORACLE calibration)   [{CMD.format("oracle")}]')
+    print(
+        '   energy ahead, logged HVAC ahead for all three (so the HVAC belief is out); ORACLE = '
+        'the calibration at the END of the drive (it saw the measured power of the rest); '
+        '"only its road load": the calibration at the checkpoint with the ORACLE\'s rolling, '
+        'aero and mass factors'
+    )
+    t0 = time.perf_counter()
+    rows = oracle_rows(load_trips(data))
+    res = {}
+    for g in ('fit', 'held'):
+        for f in FRACTIONS:
+            rs = [r for r in rows if r[1] == g and r[2] == f]
+            e = {
+                lab: [100.0 * (r[i] - r[3]) / r[3] for r in rs]
+                for lab, i in (('open', 4), ('causal', 5), ('oracle', 6), ('road', 7))
+            }
+            res[(g, f)] = {lab: _ms(x) for lab, x in e.items()}
+            print(
+                f'  {g:<4} n={len(rs):2d} {f:.0%}: |energy err| median/worst  open loop '
+                f'{res[(g, f)]["open"][0]:5.2f}/{res[(g, f)]["open"][1]:5.1f} %  calibrated '
+                f'{res[(g, f)]["causal"][0]:5.2f}/{res[(g, f)]["causal"][1]:5.1f} %  ORACLE '
+                f'{res[(g, f)]["oracle"][0]:5.2f}/{res[(g, f)]["oracle"][1]:5.1f} %  only its '
+                f'road load {res[(g, f)]["road"][0]:5.2f}/{res[(g, f)]["road"][1]:5.1f} %;  bias '
+                f'calibrated {float(np.mean(e["causal"])):+.1f} %, ORACLE '
+                f'{float(np.mean(e["oracle"])):+.1f} %'
+            )
+    worst = sorted((r for r in rows if r[2] == 0.4), key=lambda r: -abs(r[6] - r[3]) / r[3])[:5]
+    print(
+        '  40 %, largest ORACLE errors: '
+        + ', '.join(f'{r[0]} ({r[1]}) {100.0 * (r[6] - r[3]) / r[3]:+.1f} %' for r in worst)
+    )
+    print(f'  ({time.perf_counter() - t0:.1f} s)')
+    print()
+    return res
+
+
+# ------------------------------------------------------------------------------------------
 # simulation
 #: truth vs preset: the identifiable combinations
 SIM_DM_KG = 150.0
@@ -395,8 +536,15 @@ def _gps_error(d: np.ndarray, sigma_m: float, length_m: float, seed: int) -> np.
 
 
 def sim_drive(
-    base, aux_step=None, seed=0, names=('udds', 'hwfet', 'us06') * 2, gps_sigma_m=5.0
+    base,
+    aux_step=None,
+    seed=0,
+    names=('udds', 'hwfet', 'us06') * 2,
+    gps_sigma_m=5.0,
+    hidden_hill=None,
 ) -> SimDrive:
+    """``hidden_hill=(d0_m, length_m, height_m)``: the road climbs ``height_m`` over
+    ``length_m`` from ``d0_m`` on and the GPS height does not show it."""
     ts, vs, t0 = [], [], 0.0
     for nm in names:
         c = resample(load_cycle(nm), 10.0)
@@ -408,8 +556,14 @@ def sim_drive(
     d = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
     # hills: +-2.5 % over 2.3 km and +-1.5 % over 0.9 km
     g_true = 0.025 * np.sin(2 * np.pi * d / 2300.0) + 0.015 * np.sin(2 * np.pi * d / 900.0 + 1)
+    hill = np.zeros(d.size)
+    if hidden_hill is not None:
+        d0, length, height = hidden_hill
+        hill = height * np.clip((d - d0) / length, 0.0, 1.0)
+        g_true = g_true + np.where((d >= d0) & (d < d0 + length), math.atan(height / length), 0.0)
     h_true = np.concatenate([[0.0], np.cumsum(np.sin(g_true[1:]) * np.diff(d))])
-    h_gps = np.round(h_true + _gps_error(d, gps_sigma_m, 700.0, seed))  # integer metres
+    h_seen = h_true - hill  # what the GPS would show without its error
+    h_gps = np.round(h_seen + _gps_error(d, gps_sigma_m, 700.0, seed))  # integer metres
     g_gps = condition_grade(t, v, h_gps)
     g_true = np.where(v < 0.3, 0.0, g_true)
     truth_v = replace(
@@ -557,9 +711,45 @@ def part_sim(cfg: Optional[CalibrationConfig] = None, quiet=False) -> Dict:
                 f'changes detected {runs.final.changes}'
             )
     res['steps'] = steps
+    res['hill'] = sim_hidden_hill(base, cfg, run, quiet)
     if not quiet:
         print()
     return res
+
+
+SIM_HILL = (3000.0, 600.0, 30.0)  # from t [s], over [m], climb [m]: 5 % the GPS does not show
+
+
+def sim_hidden_hill(base, cfg, base_run, quiet=False) -> Dict[str, float]:
+    """A climb the GPS height does not show (30 m over 600 m in the 2nd UDDS): what the
+    calibration carries away from it - the largest deviation of the road-load and aux states
+    from the same drive without the hill over the 5 km after it, and the mean power the
+    calibrated model mispredicts there because of it."""
+    t0, length, height = SIM_HILL
+    dr0 = sim_drive(base)
+    d0 = float(dr0.distance_m[np.searchsorted(dr0.time_s, t0)])
+    dr = sim_drive(base, hidden_hill=(d0, length, height))
+    run = sim_run(base, dr, cfg)
+    k = run.window_end_index
+    d = dr.distance_m[k]
+    m = (d >= d0 + length) & (d <= d0 + length + 5000.0)
+    dev = {}
+    for n in ('rolling', 'aero', 'aux_w', 'mass'):
+        j = run.names.index(n)
+        dev[n] = float(np.max(np.abs(run.values[m, j] - base_run.values[m, j])))
+    dt = np.diff(dr.time_s[np.concatenate([[0], k])])
+    dev['power_err_w'] = float(
+        abs(np.sum((run.innovation_j - base_run.innovation_j)[m])) / max(float(np.sum(dt[m])), 1.0)
+    )
+    dev['changes'] = run.final.changes
+    if not quiet:
+        print(
+            f'  hidden hill +{height:.0f} m over {length:.0f} m (2nd UDDS): over the 5 km after '
+            f'it the states differ from the drive without it by rolling {dev["rolling"]:.3f}, '
+            f'aero {dev["aero"]:.3f}, aux {dev["aux_w"]:.0f} W, mass {dev["mass"]:.3f}; mean '
+            f'power error {dev["power_err_w"]:.0f} W; changes detected {dev["changes"]}'
+        )
+    return dev
 
 
 # ------------------------------------------------------------------------------------------
@@ -1130,15 +1320,16 @@ def main(argv=None) -> int:
             'prior',
             'variants',
             'persistence',
+            'oracle',
             'all',
         ),
     )
     ap.add_argument('--data', type=Path, default=DEFAULT_DATA)
     args = ap.parse_args(argv)
-    parts = ('sim', 'real', 'design', 'hvac') if args.part == 'all' else (args.part,)
+    parts = ('sim', 'real', 'oracle', 'design', 'hvac') if args.part == 'all' else (args.part,)
     if (
         any(
-            p in ('real', 'design', 'hvac', 'noise', 'prior', 'variants', 'persistence')
+            p in ('real', 'design', 'hvac', 'noise', 'prior', 'variants', 'persistence', 'oracle')
             for p in parts
         )
         and not (args.data / 'Overview.csv').is_file()
@@ -1162,6 +1353,8 @@ def main(argv=None) -> int:
             part_variants(args.data)
         elif p == 'persistence':
             part_persistence(args.data)
+        elif p == 'oracle':
+            part_oracle(args.data)
     return 0
 
 

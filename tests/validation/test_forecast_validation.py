@@ -48,3 +48,25 @@ def test_forecast_on_two_fit_trips():
         assert (
             abs(r.soc_end_oracle - r.soc_end_bms) < 0.01
         )  # energy ahead -> SOC drop, oracle start
+
+
+def test_oracle_calibration_on_two_fit_trips():
+    """The ORACLE of --part oracle (the calibration at the end of the drive, its clocks and
+    height error taken at the checkpoint) predicts the energy ahead of the two fit trips within
+    2.5 % at every checkpoint (measured: A09 -2.0/-1.5/-1.6 %, B05 -0.4/-0.7/-2.0 %) - the
+    model's structure is not what limits the forecast there."""
+    vf = _vf()
+    from bev_energy_model.core.forecast import TripData
+    from bev_energy_model.core.tum import load_tum_trip
+
+    trips = {
+        n: TripData.from_tum(load_tum_trip(TUM_DIR / f'{n}.csv')) for n in ('TripA09', 'TripB05')
+    }
+    rows = vf.oracle_rows(trips)
+    assert sorted((r[0], r[2]) for r in rows) == sorted(
+        (n, f) for n in trips for f in vf.FRACTIONS
+    )
+    for name, group, f, meas, open_wh, causal, oracle, _road in rows:
+        assert group == 'fit' and meas > 0
+        assert abs(oracle - meas) / meas < 0.025, (name, f, oracle, meas)
+        assert open_wh != causal  # the calibration at the checkpoint is not the preset

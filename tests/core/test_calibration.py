@@ -237,6 +237,51 @@ def test_aux_step_is_followed():
     assert run.final.changes >= 1
 
 
+def test_a_hill_the_gps_does_not_show_is_a_hill():
+    """A 30 m climb over 600 m that the model's grade does not show, placed at 10 points of a
+    city drive: the burst of excess energy is a change, and the candidate that explains it best
+    is a slope error of the height states (energy per distance; it fades over the height error's
+    correlation length) - not more rolling resistance, a heavier car or an unlogged heater
+    carried to the end of the drive, which is where it goes when the hill is not a candidate."""
+    t, v = _drive(('udds', 'udds'))
+    d = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    ref = simulate(VEH, t, v, soc0=0.9)  # the model's grade: flat
+    flat = run_calibration(VEH, ref, _truth_power(VEH, t, v, noise_w=300.0, seed=5))
+
+    def carried(cfg, d0):
+        grade = np.where((d >= d0) & (d < d0 + 600.0), math.atan(30.0 / 600.0), 0.0)
+        pm = _truth_power(VEH, t, v, grade=grade, noise_w=300.0, seed=5)
+        cal = LoadCalibrator(VEH, cfg)
+        run = run_calibration(VEH, ref, pm, calibrator=lambda veh, c: cal)
+        k = run.window_end_index
+        after = (d[k] > d0 + 600.0) & (d[k] < d0 + 3600.0)
+        dev = {
+            n: float(np.max(np.abs(run.values[after, j] - flat.values[after, j])))
+            for j, n in enumerate(run.names)
+            if n in ('rolling', 'aux_w', 'mass')
+        }
+        return run.final.changes, cal.last_change, dev
+
+    at = np.arange(3000.0, 22000.0, 2000.0)
+    with_hill = [carried(CalibrationConfig(), d0) for d0 in at]
+    without = [carried(CalibrationConfig(change_hill=False), d0) for d0 in at]
+    assert all(ch >= 1 for ch, _, _ in with_hill + without)  # each climb is a change
+    assert sum(last == 'hill' for _, last, _ in with_hill) >= 8
+    assert not any(last == 'hill' for _, last, _ in without)
+
+    def carried_off(runs):
+        """per climb: the largest deviation carried, in units of rolling 0.35, aux 150 W,
+        mass 0.05; the median over the climbs"""
+        score = [max(v['rolling'] / 0.35, v['aux_w'] / 150.0, v['mass'] / 0.05) for *_, v in runs]
+        return float(np.median(score))
+
+    # measured: 0.6 with the candidate (9 of the 10 climbs a hill; rolling ~0.25 from the
+    # ordinary updates), 5.1 without (rolling +1.6 ... +1.9, aux +1.9 ... +2.9 kW or mass +0.19,
+    # by where the climb is)
+    assert carried_off(with_hill) < 1.0
+    assert carried_off(without) > 3.0
+
+
 def test_config_is_validated():
     with pytest.raises(ValueError, match='window_s'):
         CalibrationConfig(window_s=0.0)

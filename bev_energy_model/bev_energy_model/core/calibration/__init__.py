@@ -74,11 +74,17 @@ simulated aged pack and at 2-9 on the real trips, so one configuration serves bo
 whose normalised innovation squared exceeds ``gate_nis`` is down-weighted to that bound (bounded
 influence: one bad sample or a spike cannot drive a parameter off).  A run of one-signed
 innovations (the sum of the last ``change_window`` normalised innovations, each clipped at the
-gate, beyond ``change_threshold`` sqrt(N)) is a change - heater on, a trailer: the one level
-state (rolling, aero, aux, mass) whose jump best explains those innovations (generalised
-likelihood ratio) jumps by its least-squares size (at most ``change_max_prior_sd`` prior std) and
-its variance grows, and the gate is off for the next windows - so the estimate follows within a
-few windows instead of being smeared over the drive.  Non-finite inputs are skipped, absurd ones
+gate, beyond ``change_threshold`` sqrt(N)) is a change - heater on, a trailer, or a hill the
+GPS height does not show: from the most likely onset within those windows, the candidate whose
+jump best explains the innovations since then (Bayes factor, each jump with a prior of
+``change_max_prior_sd`` of the state's prior std) - one level state (rolling, aero, aux, mass) or
+a slope error of the height states (``change_hill``: energy per distance, fading over the
+height error's correlation length) - jumps by its posterior mean and its variance grows, and the
+gate is off for the next windows - so the estimate follows within a few windows instead of
+being smeared over the drive, and a hill is not carried to the end as a heavier car, more
+rolling resistance or an unlogged heater (``validate_forecast.py --part sim``: a 30 m climb the
+GPS does not show took the mass factor +0.32 before; the test places one at 10 points of a city
+drive).  Non-finite inputs are skipped, absurd ones
 counted; a non-finite update is discarded; outputs are never NaN.
 
 The noise levels and transient shapes (``CalibrationConfig`` defaults) maximise the innovation

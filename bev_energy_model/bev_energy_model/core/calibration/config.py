@@ -76,8 +76,11 @@ class CalibrationConfig:
     # --- change detection --------------------------------------------------------------------
     change_window: int = 6  # windows in the one-signedness test
     change_threshold: float = 3.0  # |sum z| / sqrt(N) above this = a change; 0 = off
+    # a change may also be a hill the GPS height does not show (a slope error of the height
+    # states, fading over height_corr_length_m) - a candidate beside the level states
+    change_hill: bool = True
     change_inflation: float = 0.5  # on a change: P += jump^2 + this * prior variance
-    change_max_prior_sd: float = 2.0  # a jump is at most this many prior std
+    change_max_prior_sd: float = 2.0  # 1 sigma of a jump's prior [prior std of the state]
     # --- what a measured sample is ------------------------------------------------------------
     # False: an instantaneous sample (a real sensor): the step's energy is the trapezoid of the
     # samples at its two ends (as core.tum.measured_energy_wh integrates).  True: the mean over

@@ -241,7 +241,10 @@ class LoadCalibrator:
         if c.change_threshold > 0:
             buf = self._zbuf
             zc = math.sqrt(c.gate_nis)  # one outlier counts as one gate-sized window at most
-            buf.append((min(zc, max(-zc, z)), nu, S_, [H[i] for i in self._level]))
+            # per level state its regressor; last, that of a grade the GPS height does not show
+            # (a slope error of the height states: energy g_bar M g x slope x window distance)
+            hill = [H[iH] * S] if iH >= 0 and c.change_hill else []
+            buf.append((min(zc, max(-zc, z)), nu, S_, [H[i] for i in self._level] + hill, S))
             if len(buf) > c.change_window:
                 buf.pop(0)
             if len(buf) == c.change_window and abs(sum(b[0] for b in buf)) > (
@@ -280,29 +283,57 @@ class LoadCalibrator:
         self._acc_reset()
 
     def _change(self, buf, x, P) -> np.ndarray:
-        """A detected change: the single level state (rolling, aero, aux, mass) whose jump best
-        explains the buffered innovations (generalised likelihood ratio) jumps by its
-        least-squares size, and its variance grows by the jump squared plus
-        ``change_inflation`` x its prior variance.  Updates x and P in place, returns the
-        change."""
+        """A detected change: one level state (rolling, aero, aux, mass) jumped at the most
+        likely onset within the buffered windows - or the road climbs or falls where the GPS
+        height does not show it (``change_hill``: a slope error of the height states, which
+        fades over the height error's correlation length instead of being carried to the end
+        of the drive as a heavier car, more rolling resistance or an unlogged heater).  Each
+        candidate's jump has the prior ``N(0, (change_max_prior_sd x its prior std)^2)``; the
+        one with the largest Bayes factor given the innovations since the onset (the jump's
+        marginal likelihood: a jump the windows cannot pin down earns less) jumps by its
+        posterior mean, and its variance grows by the jump squared plus ``change_inflation`` x
+        its prior variance.  Updates x and P in place, returns the change."""
         c = self.cfg
-        best, step, best_i = -1.0, 0.0, -1
-        for j, i in enumerate(self._level):
-            a = sum(h[j] * nu / s for _, nu, s, h in buf)
-            b = sum(h[j] * h[j] / s for _, nu, s, h in buf)
-            if b > 0.0 and a * a / b > best:
-                best, step, best_i = a * a / b, a / b, i
+        # the evidence: the windows since the change began, its onset the one that maximises
+        # (sum of z after it)^2 / their number (the windows before it say nothing of the jump)
+        zs = [b[0] for b in buf]
+        j0 = max(range(len(zs)), key=lambda j: sum(zs[j:]) ** 2 / (len(zs) - j))
+        buf = buf[j0:]
+        iH = self.iH
+        cands = list(self._level) + ([iH + 1] if iH >= 0 and c.change_hill else [])
+        best, step, best_j = -math.inf, 0.0, -1
+        for j, i in enumerate(cands):
+            a = sum(b[3][j] * b[1] / b[2] for b in buf)
+            bb = sum(b[3][j] * b[3][j] / b[2] for b in buf)
+            if not bb > 0.0:
+                continue
+            vc = (c.change_max_prior_sd * self.prior_sd[i]) ** 2
+            log_bf = 0.5 * a * a / (bb + 1.0 / vc) - 0.5 * math.log1p(bb * vc)
+            if log_bf > best:
+                best, step, best_j = log_bf, a / (bb + 1.0 / vc), j
         dx = np.zeros(self.n)
-        if best_i < 0:
+        if best_j < 0:
             return dx
-        lim = c.change_max_prior_sd * self.prior_sd[best_i]  # no implausible leaps
-        step = min(lim, max(-lim, step))
-        new = min(self.hi[best_i], max(self.lo[best_i], x[best_i] + step))
-        dx[best_i] = new - x[best_i]
-        x[best_i] = new
-        P[best_i, best_i] += dx[best_i] ** 2 + c.change_inflation * self.prior_sd[best_i] ** 2
+        i = cands[best_j]
+        if iH >= 0 and i == iH + 1:
+            # the slope error since the run began: the height error has grown by slope x the
+            # distance (to this window's end; at its start, h_prev, without this window's)
+            dist = sum(b[4] for b in buf)
+            dx[iH + 1] = step
+            dx[iH] = step * dist
+            dx[iH + 2] = step * (dist - buf[-1][4])
+            x += dx
+            P[iH : iH + 3, iH : iH + 3] += np.outer(dx[iH : iH + 3], dx[iH : iH + 3])
+            P[iH + 1, iH + 1] += c.change_inflation * self.prior_sd[iH + 1] ** 2
+            self.changes += 1
+            self.last_change = 'hill'
+            return dx
+        new = min(self.hi[i], max(self.lo[i], x[i] + step))
+        dx[i] = new - x[i]
+        x[i] = new
+        P[i, i] += dx[i] ** 2 + c.change_inflation * self.prior_sd[i] ** 2
         self.changes += 1
-        self.last_change = self.names[best_i]
+        self.last_change = self.names[i]
         return dx
 
     # ---- results --------------------------------------------------------------------------

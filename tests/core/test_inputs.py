@@ -141,14 +141,17 @@ def _trace(steps):
     return t, v, g
 
 
-@PROPS
-@given(
-    steps=st.lists(
-        st.tuples(st.floats(1e-3, 5.0), st.floats(-20.0, 20.0), st.floats(-0.4, 0.4)),
+def _steps(max_dv_mps):
+    """(dt, dv, grade) steps for _trace: up to 60, speed changes within +-max_dv_mps."""
+    return st.lists(
+        st.tuples(st.floats(1e-3, 5.0), st.floats(-max_dv_mps, max_dv_mps), st.floats(-0.4, 0.4)),
         min_size=1,
         max_size=60,
     )
-)
+
+
+@PROPS
+@given(steps=_steps(20.0))
 def test_check_arrays_finds_the_first_sample_the_step_refuses(steps):
     """The vectorized check and the per-sample rule pick the same first bad sample."""
     t, v, g = _trace(steps)
@@ -171,14 +174,7 @@ def test_check_arrays_finds_the_first_sample_the_step_refuses(steps):
 
 
 @PROPS
-@given(
-    steps=st.lists(
-        st.tuples(st.floats(1e-3, 5.0), st.floats(-30.0, 30.0), st.floats(-0.4, 0.4)),
-        min_size=1,
-        max_size=60,
-    ),
-    aux=st.booleans(),
-)
+@given(steps=_steps(30.0), aux=st.booleans())
 def test_accepted_mask_is_what_the_streaming_model_takes(steps, aux):
     """accepted_mask marks exactly the samples StreamingModel.step (the model node's step)
     accepts when fed every sample in order, each checked against the last accepted one."""

@@ -125,6 +125,18 @@ def load_trips(root: Path) -> Dict[str, TripData]:
     return {p.stem: TripData.from_tum(load_tum_trip(p)) for p in list_tum_trips(root)}
 
 
+def model_trips(root: Path) -> Dict[str, TripData]:
+    """The shared TUM trips as the model node takes them: samples its input rules reject (a
+    glitch of the speed signal: TripB02's drops by 3-8 m/s within 0.1 s) left out, as the node
+    leaves them (``TripData.model_accepted``; the streaming model would refuse them)."""
+    out = {}
+    for name, tr in load_trips(root).items():
+        out[name], dropped = tr.model_accepted()
+        if dropped:
+            print(f'   {name}: {dropped} sample(s) the model rejects left out, as the node does')
+    return out
+
+
 def group(name: str) -> str:
     if name in EXCLUDED:
         return 'excl'

@@ -66,18 +66,6 @@ DELAY_S = 20.0  # calibration_delay_s of the nodes
 RANGE_EVERY = 10  # range_every_n of ekf_node
 
 
-def model_trips(data: Path):
-    """The shared TUM trips as the model node takes them: samples its input rules reject (a
-    glitch of the speed signal: TripB02's drops by 3-8 m/s within 0.1 s) left out, as the node
-    leaves them (``TripData.model_accepted``; the streaming model would refuse them)."""
-    out = {}
-    for name, tr in vf.load_trips(data).items():
-        out[name], dropped = tr.model_accepted()
-        if dropped:
-            print(f'   {name}: {dropped} sample(s) the model rejects left out, as the node does')
-    return out
-
-
 def run_trip(veh, tr, cfg=None):
     """The nodes' online chain over one trip: per sample the open loop row, the calibrated chain's
     row, the estimator's linearised power; the windows; the EKF."""
@@ -231,7 +219,7 @@ def part_range(data: Path) -> None:
     )
     t0 = time.perf_counter()
     veh = vf.vehicle()
-    trips = model_trips(data)
+    trips = vf.model_trips(data)
     res = []
     for name, tr in trips.items():
         if tr.distance_m[-1] < vf.MIN_KM * 1000 or name in vf.EXCLUDED:
@@ -291,7 +279,7 @@ def part_range(data: Path) -> None:
 def part_reference(data: Path) -> None:
     print(f"== which reference for the range's model side   [{CMD.format('reference')}]")
     veh = vf.vehicle()
-    trips = model_trips(data)
+    trips = vf.model_trips(data)
     res = []
     for name, tr in trips.items():
         if tr.distance_m[-1] < vf.MIN_KM * 1000 or name in vf.EXCLUDED:
@@ -337,7 +325,7 @@ def part_reference(data: Path) -> None:
 def part_current(data: Path) -> None:
     print(f'== the calibrated chain: current and SOC drop vs measured   [{CMD.format("current")}]')
     veh = vf.vehicle()
-    trips = model_trips(data)
+    trips = vf.model_trips(data)
     print(
         f'{"trip":<8} {"set":<4} {"km":>5}   {"mean current error A":^26}   {"rms error A":^26}'
         f'   {"SOC drop error pt (BMS)":^26}'

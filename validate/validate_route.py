@@ -481,21 +481,30 @@ SIM_CURRENT_BIAS_A = 0.0
 
 def _sim_route(pool: List[TripData], rng, rate_hz=SIM_RATE_HZ, km=None):
     """Fit trips' speed traces (and their conditioned grades as the true road) in random order
-    until the route is ``km`` (default SIM_ROUTE_KM) long; resampled to ``rate_hz``."""
+    until the route is ``km`` (default SIM_ROUTE_KM) long; resampled to ``rate_hz``.  Each trace
+    from its first to its last standstill, so that no seam jumps in speed (some logs start or
+    end moving: TripA05 starts at 4.0 m/s, TripA15 and TripB13 end at 4.3 and 20.2 m/s - a jump
+    the model refuses as an acceleration beyond its input limit)."""
     goal = rng.uniform(*(km or SIM_ROUTE_KM)) * 1000.0
     ts, vs, gs, t0, dist = [], [], [], 0.0, 0.0
+    pool = [tr for tr in pool if np.count_nonzero(tr.speed_mps < 0.5) >= 2]
+    if not pool:
+        raise ValueError('no trace with two standstills to build a route from')
     order = rng.permutation(len(pool))
     i = 0
     while dist < goal:
         tr = pool[order[i % len(order)]]
         i += 1
         step = max(int(round(1.0 / rate_hz / np.median(np.diff(tr.time_s)))), 1)
-        t = tr.time_s[::step]
+        still = np.flatnonzero(tr.speed_mps < 0.5)
+        sel = slice(still[0], still[-1] + 1, step)
+        t = tr.time_s[sel]
         ts.append(t - t[0] + t0)
-        vs.append(tr.speed_mps[::step])
-        gs.append(tr.grade_rad[::step])
+        vs.append(tr.speed_mps[sel])
+        gs.append(tr.grade_rad[sel])
         t0 = ts[-1][-1] + 1.0 / rate_hz
-        dist += float(tr.distance_m[-1])
+        d = tr.distance_m[sel]
+        dist += float(d[-1] - d[0])
     return np.concatenate(ts), np.concatenate(vs), np.concatenate(gs)
 
 
@@ -646,7 +655,7 @@ def main(argv=None) -> int:
     if not args.data.is_dir():
         print(f'validate_route: no TUM data at {args.data} (expected ../shared/data/tum_i3)')
         return 2
-    trips = vf.load_trips(args.data)
+    trips = vf.model_trips(args.data)  # as the model node takes them
     parts = ('magnitudes', 'profile', 'real', 'sim') if args.part == 'all' else (args.part,)
     if 'magnitudes' in parts:
         part_magnitudes(trips)

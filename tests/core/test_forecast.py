@@ -206,16 +206,8 @@ def test_helpers():
     assert hist == pytest.approx(so_far / d[k] * (d[-1] - d[k]))
 
 
-def test_tum_constants_match_the_validation_scripts(repo_root):
-    import importlib.util
-    import sys
-
-    def load(name):
-        spec = importlib.util.spec_from_file_location(name, repo_root / 'validate' / f'{name}.py')
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules.setdefault(name, mod)
-        spec.loader.exec_module(mod)
-        return mod
+def test_tum_constants_match_the_validation_scripts():
+    from validate_scripts import load
 
     assert load('validate_ekf').REAL_CFG == TUM_EKF_CONFIG
     assert load('validate_tum').TEST_CAR['mass_kg'] == TUM_TEST_MASS_KG

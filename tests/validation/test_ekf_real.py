@@ -8,13 +8,12 @@ ones (where the issue's RMSE target is not met: see validate_ekf.py's output and
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from pathlib import Path
-import sys
 
 import numpy as np
 import pytest
+from validate_scripts import load
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TUM_DIR = (REPO_ROOT / '..' / 'shared' / 'data' / 'tum_i3').resolve()
@@ -28,13 +27,7 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture(scope='module')
 def V():
-    spec = importlib.util.spec_from_file_location(
-        'validate_ekf', REPO_ROOT / 'validate' / 'validate_ekf.py'
-    )
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault('validate_ekf', mod)
-    spec.loader.exec_module(mod)
-    return mod
+    return load('validate_ekf')
 
 
 @pytest.mark.parametrize('name', ['TripA03', 'TripA07', 'TripB18', 'TripA12', 'TripB03'])

@@ -4,11 +4,10 @@ held-out) are `make validate`'s; this only keeps a regression from passing unnot
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
-import sys
 
 import pytest
+from validate_scripts import load
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TUM_DIR = (REPO_ROOT / '..' / 'shared' / 'data' / 'tum_i3').resolve()
@@ -20,13 +19,7 @@ pytestmark = pytest.mark.skipif(
 
 
 def _vf():
-    spec = importlib.util.spec_from_file_location(
-        'validate_forecast', REPO_ROOT / 'validate' / 'validate_forecast.py'
-    )
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault('validate_forecast', mod)
-    spec.loader.exec_module(mod)
-    return mod
+    return load('validate_forecast')
 
 
 def test_forecast_on_two_fit_trips():

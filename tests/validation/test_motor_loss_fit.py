@@ -14,13 +14,13 @@ formula rounded to whole watts: <= 0.5 W.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 import re
 import sys
 
 import numpy as np
 import pytest
+from validate_scripts import load
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TUM_DIR = (REPO_ROOT / '..' / 'shared' / 'data' / 'tum_i3').resolve()
@@ -44,13 +44,7 @@ _FORMULA = re.compile(
 def _vt():
     if 'validate_tum' in sys.modules:
         return sys.modules['validate_tum']
-    spec = importlib.util.spec_from_file_location(
-        'validate_tum', REPO_ROOT / 'validate' / 'validate_tum.py'
-    )
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules['validate_tum'] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load('validate_tum')
 
 
 def preset_coeffs():

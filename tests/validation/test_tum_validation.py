@@ -14,13 +14,12 @@ current level so that it cannot silently get worse.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
-import sys
 import time
 
 import numpy as np
 import pytest
+from validate_scripts import load
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TUM_DIR = (REPO_ROOT / '..' / 'shared' / 'data' / 'tum_i3').resolve()
@@ -33,13 +32,7 @@ pytestmark = pytest.mark.skipif(
 
 
 def _load_validate_module():
-    spec = importlib.util.spec_from_file_location(
-        'validate_tum', REPO_ROOT / 'validate' / 'validate_tum.py'
-    )
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault('validate_tum', mod)  # dataclasses need the module registered
-    spec.loader.exec_module(mod)
-    return mod
+    return load('validate_tum')
 
 
 @pytest.fixture(scope='module')

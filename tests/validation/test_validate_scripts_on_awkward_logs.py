@@ -5,12 +5,11 @@ model's InputError."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
-import sys
 
 import numpy as np
 import pytest
+from validate_scripts import load
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TUM_DIR = (REPO_ROOT / '..' / 'shared' / 'data' / 'tum_i3').resolve()
@@ -21,16 +20,8 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, REPO_ROOT / 'validate' / f'{name}.py')
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_online_chain_takes_tripb02_as_the_node_does(tmp_path, capsys):
-    vo = _load('validate_online')
+    vo = load('validate_online')
     (tmp_path / 'TripB02.csv').symlink_to(TUM_DIR / 'TripB02.csv')
     (tmp_path / 'Overview.csv').symlink_to(TUM_DIR / 'Overview.csv')
     trips = vo.vf.model_trips(tmp_path)
@@ -48,7 +39,7 @@ def test_sim_routes_join_logs_that_start_or_end_moving():
     start or end moving (TripA05 at 4.0 m/s, TripB13 ends at 20.2 m/s) are joined at their
     standstills, so the route is one the model takes (its part sim and the plan price stopped
     `make validate` on the seam's jump before)."""
-    vr = _load('validate_route')
+    vr = load('validate_route')
     from bev_energy_model.core.inputs import DEFAULT_LIMITS, check_arrays
     from bev_energy_model.core.trip_data import TripData
 

@@ -11,10 +11,11 @@ separate)
 real:   every shared TUM trip of >= 5 km: at the 20/40/60 % checkpoints the calibrated forecast,
         open loop (``--no-calibration``) and history only (Wh/km so far x remaining km) against
         the measured energy from the checkpoint to the end (integral of V*I) and the BMS SoC at
-        the last sample; the 90 % bounds; the end-SOC error split into the part of the EKF's SOC
-        at the checkpoint and the part of the predicted energy (with the BMS SoC at the
-        checkpoint as an ORACLE start, labelled so).  FIT and HELD-OUT trips apart; the issue's
-        targets on the held-out ones.
+        the last sample; the 90 % bounds (of the energy and of the end SOC); the end SOC as
+        ``bev forecast`` gives it (started from the BMS's reported SoC at the checkpoint, core.
+        forecast "SOC basis") and, beside it, started from the SOC EKF's estimate instead (and
+        how far the EKF's SOC is from the BMS at the checkpoint).  FIT and HELD-OUT trips apart;
+        the issue's targets on the held-out ones.
 oracle: what the model could do at best: per trip and checkpoint the energy ahead with the
         logged HVAC ahead by open loop, by the calibration at the checkpoint and by an ORACLE -
         the calibration's state at the END of the drive (it saw the rest's measured power), its
@@ -159,11 +160,13 @@ class Row:
     hist_wh: float
     soc_end_bms: float
     soc_end_pred: float
-    soc_end_oracle: float
+    soc_end_ekf: float  # the end SOC started from the EKF's SOC at the checkpoint
     soc_k_ekf: float
     soc_k_bms: float
     hvac_err_wh: float  # HVAC belief ahead minus the logged HVAC energy ahead
     values: Dict[str, float]
+    soc_basis: str = 'ekf'  # what the end SOC started from (core.forecast, "SOC basis")
+    soc_inside: bool = False  # the BMS SoC at the end inside the 90 % end-SOC bounds
 
     def err(self, which: str) -> float:
         return 100.0 * (getattr(self, which + '_wh') - self.meas_wh) / self.meas_wh
@@ -202,6 +205,7 @@ def evaluate_real(
             kb = valid[valid <= k]
             bms_k = float(tr.bms_soc[kb[-1]]) if kb.size else float('nan')
             drop = c.soc_at_checkpoint - c.predicted_end_soc
+            soc_in = c.predicted_end_soc_lower <= bms_end <= c.predicted_end_soc_upper
             rows.append(
                 Row(
                     name,
@@ -216,11 +220,13 @@ def evaluate_real(
                     history_forecast_wh(tr, k),
                     bms_end,
                     c.predicted_end_soc,
-                    bms_k - drop,
-                    c.soc_at_checkpoint,
+                    c.ekf_soc_at_checkpoint - drop,
+                    c.ekf_soc_at_checkpoint,
                     bms_k,
                     hv_err,
                     dict(c.calibration['values']),
+                    c.soc_basis,
+                    bool(soc_in),
                 )
             )
     return rows
@@ -243,7 +249,7 @@ def print_real(rows: List[Row]) -> Dict[str, Dict[float, Dict[str, float]]]:
             f'{"trip":<8} {"set":<4} {"km":>5} {"meas Wh":>7} {"calib %":>8} '
             f'{"90 % bounds Wh":>15} '
             f'{"in":>3} {"open %":>7} {"hist %":>7} {"SOC ekf-bms pt":>14} {"end SOC err pt":>14} '
-            f'{"oracle pt":>9}'
+            f'{"EKF-basis pt":>12}'
         )
         print(hdr)
         print('-' * len(hdr))
@@ -259,7 +265,7 @@ def print_real(rows: List[Row]) -> Dict[str, Dict[float, Dict[str, float]]]:
                 f'{r.err("ol"):+7.1f} {r.err("hist"):+7.1f} '
                 f'{100 * (r.soc_k_ekf - r.soc_k_bms):+14.2f} '
                 f'{100 * (r.soc_end_pred - r.soc_end_bms):+14.2f} '
-                f'{100 * (r.soc_end_oracle - r.soc_end_bms):+9.2f}  {" ".join(flags)}'
+                f'{100 * (r.soc_end_ekf - r.soc_end_bms):+12.2f}  {" ".join(flags)}'
             )
         out[f] = {}
         for g in ('fit', 'held'):
@@ -273,7 +279,9 @@ def print_real(rows: List[Row]) -> Dict[str, Dict[float, Dict[str, float]]]:
                 hist=_ms([r.err('hist') for r in gs]),
                 cover=float(np.mean([r.inside for r in gs])),
                 soc=_ms([100 * (r.soc_end_pred - r.soc_end_bms) for r in gs]),
-                soc_oracle=_ms([100 * (r.soc_end_oracle - r.soc_end_bms) for r in gs]),
+                soc_ekf=_ms([100 * (r.soc_end_ekf - r.soc_end_bms) for r in gs]),
+                soc_cover=float(np.mean([r.soc_inside for r in gs])),
+                bms_basis=sum(r.soc_basis == 'bms' for r in gs),
                 soc_k=_ms([100 * (r.soc_k_ekf - r.soc_k_bms) for r in gs]),
                 bias=float(np.median([r.err('cal') for r in gs])),
             )
@@ -287,9 +295,14 @@ def print_real(rows: List[Row]) -> Dict[str, Dict[float, Dict[str, float]]]:
             print(
                 f'       inside 90 % bounds {100 * st["cover"]:3.0f} %;  |end SOC err| '
                 'median/worst '
-                f'{st["soc"][0]:.2f}/{st["soc"][1]:.2f} pt (ORACLE start at the BMS SoC: '
-                f'{st["soc_oracle"][0]:.2f}/{st["soc_oracle"][1]:.2f} pt; EKF SOC at the '
-                f'checkpoint off by {st["soc_k"][0]:.2f}/{st["soc_k"][1]:.2f} pt)'
+                f'{st["soc"][0]:.2f}/{st["soc"][1]:.2f} pt (start: the BMS SoC on '
+                f'{st["bms_basis"]} of {st["n"]} trips), BMS at the end inside the 90 % SOC '
+                f'bounds {100 * st["soc_cover"]:.0f} %'
+            )
+            print(
+                f'       started from the EKF SOC instead: |end SOC err| median/worst '
+                f'{st["soc_ekf"][0]:.2f}/{st["soc_ekf"][1]:.2f} pt (the EKF SOC at the '
+                f'checkpoint off the BMS by {st["soc_k"][0]:.2f}/{st["soc_k"][1]:.2f} pt)'
             )
         print()
     return out

@@ -20,9 +20,12 @@ profile: the price of not knowing the driver: the synthetic profile of each trip
         trips' traces) and the segment-length sensitivity.
 real:   ``bev forecast TRIP --route plan`` against the measured energy from the 20/40/60 %
         checkpoint to the end (integral of V*I) and the log's SoC [%] at the last sample, side by
-        side with ``--route actual`` (the trace) and the plan mode open loop; the ORACLE column
-        starts the SOC at the BMS SoC at the checkpoint (labelled so: what the EKF's error at the
-        checkpoint costs).  FIT and HELD-OUT apart; the issue's targets on the held-out ones.
+        side with ``--route actual`` (the trace) and the plan mode open loop; the arrival SOC
+        starts from the BMS's reported SoC at the checkpoint (core.forecast "SOC basis"); the
+        EKF-basis column starts it from the SOC EKF's estimate instead (what the EKF's distance
+        from the BMS at the checkpoint would cost).  FIT and HELD-OUT apart; the issue's targets
+        on the held-out ones.  (The simulated drives of --part sim have no BMS: their arrival
+        SOC starts from the EKF's.)
 sim:    N drives (default 200) with randomised truth vehicles (rolling, aero, mass and unlogged
         aux drawn from the calibration's prior spreads: 20 %, 15 %, 10 %, 500 W) along routes of
         the FIT trips' real speed traces (40-80 km, 5 Hz) with hills seen through a noisy GPS
@@ -367,8 +370,9 @@ def evaluate_real(trips: Dict[str, TripData], fractions=FRACTIONS) -> List[dict]
                     soc_pt=100.0 * (p.predicted_end_soc - bms_end),
                     soc_trace_pt=100.0 * (a.predicted_end_soc - bms_end),
                     soc_inside=p.predicted_end_soc_lower <= bms_end <= p.predicted_end_soc_upper,
-                    oracle_pt=100.0 * (bms_k - drop - bms_end),
-                    ekf_pt=100.0 * (p.soc_at_checkpoint - bms_k),
+                    ekf_basis_pt=100.0 * (p.ekf_soc_at_checkpoint - drop - bms_end),
+                    ekf_pt=100.0 * (p.ekf_soc_at_checkpoint - bms_k),
+                    bms_basis=p.soc_basis == 'bms',
                 )
             )
     return rows
@@ -398,7 +402,7 @@ def part_real(trips: Dict[str, TripData]) -> Dict:
         hdr = (
             f'{"trip":<8} {"set":<4} {"km":>5} {"meas Wh":>7} {"plan %":>7} '
             f'{"90 % bounds Wh":>15} {"in":>3} {"trace %":>7} {"open %":>7} '
-            f'{"SOC plan pt":>11} {"SOC trace":>9} {"in":>3} {"ORACLE pt":>9} {"ekf-bms pt":>10}'
+            f'{"SOC plan pt":>11} {"SOC trace":>9} {"in":>3} {"EKF-basis":>9} {"ekf-bms pt":>10}'
         )
         print(hdr)
         print('-' * len(hdr))
@@ -408,7 +412,7 @@ def part_real(trips: Dict[str, TripData]) -> Dict:
                 f'{r["plan_pct"]:+7.1f} [{r["lo"]:6.0f},{r["hi"]:6.0f}] '
                 f'{"y" if r["inside"] else "N":>3} {r["trace_pct"]:+7.1f} {r["open_pct"]:+7.1f} '
                 f'{r["soc_pt"]:+11.2f} {r["soc_trace_pt"]:+9.2f} '
-                f'{"y" if r["soc_inside"] else "N":>3} {r["oracle_pt"]:+9.2f} '
+                f'{"y" if r["soc_inside"] else "N":>3} {r["ekf_basis_pt"]:+9.2f} '
                 f'{r["ekf_pt"]:+10.2f}'
             )
         out[f] = {}
@@ -423,7 +427,8 @@ def part_real(trips: Dict[str, TripData]) -> Dict:
                 soc_cover=float(np.mean([r['soc_inside'] for r in gs])),
                 soc=_mw([r['soc_pt'] for r in gs]),
                 soc_trace=_mw([r['soc_trace_pt'] for r in gs]),
-                oracle=_mw([r['oracle_pt'] for r in gs]),
+                ekf_basis=_mw([r['ekf_basis_pt'] for r in gs]),
+                bms_basis=sum(r['bms_basis'] for r in gs),
                 ekf=_mw([r['ekf_pt'] for r in gs]),
                 bias=float(np.median([r['plan_pct'] for r in gs])),
             )
@@ -438,9 +443,10 @@ def part_real(trips: Dict[str, TripData]) -> Dict:
             print(
                 f'       |arrival SOC err| median/worst: plan {soc_m:.2f}/{soc_w:.2f} pt, '
                 f'trace {st["soc_trace"][0]:.2f}/{st["soc_trace"][1]:.2f} pt; BMS SoC at the '
-                f'end inside the 90 % SOC bounds {100 * st["soc_cover"]:.0f} %; ORACLE start at '
-                f'the BMS SoC: {st["oracle"][0]:.2f}/{st["oracle"][1]:.2f} pt (EKF SOC at the '
-                f'checkpoint off by {st["ekf"][0]:.2f}/{st["ekf"][1]:.2f} pt)'
+                f'end inside the 90 % SOC bounds {100 * st["soc_cover"]:.0f} % (start: the BMS '
+                f'SoC on {st["bms_basis"]} of {st["n"]} trips); plan started from the EKF SOC '
+                f'instead: {st["ekf_basis"][0]:.2f}/{st["ekf_basis"][1]:.2f} pt (EKF SOC at the '
+                f'checkpoint off the BMS by {st["ekf"][0]:.2f}/{st["ekf"][1]:.2f} pt)'
             )
         print()
     print('targets (issue 14), plan mode at the 40 % checkpoint:')
@@ -564,7 +570,7 @@ def sim_drives(
             pack_current_a=pk['measured_current_a'],
             battery_temperature_c=np.full(t.size, 25.0),
             ambient_temperature_c=np.full(t.size, cfg.hvac.setpoint_c),
-            bms_soc=pk['soc'],
+            bms_soc=np.full(t.size, np.nan),  # no BMS: the end SOC starts from the EKF's
         )
         c = forecast_trip(base, td, [0.4], config=cfg, route='plan').checkpoints[0]
         zq = NormalDist().inv_cdf(0.5 * (1.0 + cfg.confidence))

@@ -19,6 +19,7 @@ from bev_energy_model.core.forecast import (
     TUM_TEST_MASS_KG,
     ForecastConfig,
     TripData,
+    bms_soc_at,
     checkpoint_indices,
     ema,
     forecast_trip,
@@ -140,7 +141,8 @@ def test_calibrated_forecast_of_a_different_car_beats_open_loop():
     fr = [0.4, 0.6]
     # a simulated pack has no voltage-model error: the simulated pack's EKF settings
     # (EkfConfig(), see core/ekf/battery_calibration.py), not the real pack's TUM_EKF_CONFIG
-    cfg = ForecastConfig(ekf=EkfConfig())
+    # (and the EKF's SOC as the end SOC's start: this drive's "BMS" is the truth pack's SOC)
+    cfg = ForecastConfig(ekf=EkfConfig(), soc_basis='ekf')
     cal = forecast_trip(VEH, tr, fr, config=cfg)
     ol = forecast_trip(VEH, tr, fr, calibrate=False, config=cfg)
     for c, o in zip(cal.checkpoints, ol.checkpoints):
@@ -149,7 +151,57 @@ def test_calibrated_forecast_of_a_different_car_beats_open_loop():
         assert ec < 0.5 * eo and ec < 0.04, (ec, eo)
         assert c.predicted_energy_lower_wh <= m <= c.predicted_energy_upper_wh
         # end SOC: the truth pack's SOC at the end
+        assert c.soc_basis == 'ekf' and c.soc_at_checkpoint == c.ekf_soc_at_checkpoint
         assert abs(c.predicted_end_soc - tr.bms_soc[-1]) < 0.01
+
+
+def test_soc_basis_bms_reading_and_fallback():
+    """The end SOC starts from the BMS's reported SoC where the drive has one up to the
+    checkpoint (carried by a coulomb count of the measured current when it is not fresh), else
+    from the EKF's; the predicted SOC drop is the same either way."""
+    rng = np.random.default_rng(3)
+    tr = sim_trip()
+    # a BMS whose reading differs from the truth by a fixed 3 points (another SoC definition)
+    tr = replace(tr, bms_soc=tr.bms_soc - 0.03)
+    k = checkpoint_indices(tr.distance_m, [0.5])[0]
+    auto = forecast_trip(VEH, tr, [0.5]).checkpoints[0]
+    ekf = forecast_trip(VEH, tr, [0.5], config=ForecastConfig(soc_basis='ekf')).checkpoints[0]
+    assert auto.soc_basis == 'bms' and auto.soc_at_checkpoint == pytest.approx(tr.bms_soc[k])
+    assert ekf.soc_basis == 'ekf' and ekf.soc_at_checkpoint == ekf.ekf_soc_at_checkpoint
+    assert auto.ekf_soc_at_checkpoint == ekf.ekf_soc_at_checkpoint
+    assert auto.predicted_energy_wh == pytest.approx(ekf.predicted_energy_wh, rel=2e-3)
+    drop_a = auto.soc_at_checkpoint - auto.predicted_end_soc
+    drop_e = ekf.soc_at_checkpoint - ekf.predicted_end_soc
+    assert drop_a == pytest.approx(drop_e, rel=1e-2)  # (a lower OCV: a little more charge)
+    # the bounds: the BMS reading's 1 sigma instead of the EKF's variance, both around the drop
+    zq = 1.6448536269514722
+    sd_a = (auto.predicted_end_soc_upper - auto.predicted_end_soc_lower) / (2 * zq)
+    sd_e = (ekf.predicted_end_soc_upper - ekf.predicted_end_soc_lower) / (2 * zq)
+    sd_drop2 = sd_e**2 - ekf.ekf_soc_std_at_checkpoint**2
+    assert sd_a == pytest.approx(math.sqrt(sd_drop2 + ForecastConfig().bms_soc_std ** 2), rel=0.02)
+    # a stale reading is carried to the checkpoint by the coulomb count of the measured current
+    j = k - 400
+    stale = tr.bms_soc.copy()
+    stale[j + 1 :] = np.nan
+    t, i = tr.time_s, tr.pack_current_a
+    q = float(np.sum(0.5 * (i[j + 1 : k + 1] + i[j:k]) * np.diff(t[j : k + 1])))
+    want = tr.bms_soc[j] - q / (3600.0 * VEH.capacity_ah)
+    got = bms_soc_at(replace(tr, bms_soc=stale), k, VEH.capacity_ah, 600.0)
+    assert got == pytest.approx(want, abs=1e-12)
+    assert abs(got - tr.bms_soc[k]) < 0.001  # (the pack's current bias: 0.5 A over 400 samples)
+    # ... unless it is older than bms_max_age_s; readings outside [0, 1] or NaN are none
+    assert bms_soc_at(replace(tr, bms_soc=stale), k, VEH.capacity_ah, t[k] - t[j] - 1) is None
+    junk = np.where(rng.random(t.size) < 0.5, np.nan, 1.5)
+    assert bms_soc_at(replace(tr, bms_soc=junk), k, VEH.capacity_ah, 600.0) is None
+    none = replace(tr, bms_soc=np.full(t.size, np.nan))
+    fb = forecast_trip(VEH, none, [0.5]).checkpoints[0]
+    assert fb.soc_basis == 'ekf' and fb.as_dict() == ekf.as_dict()
+    with pytest.raises(ValueError, match='no BMS SoC'):
+        forecast_trip(VEH, none, [0.5], config=ForecastConfig(soc_basis='bms'))
+    with pytest.raises(ValueError, match='soc_basis'):
+        ForecastConfig(soc_basis='dashboard')
+    with pytest.raises(ValueError, match='bms_soc_std'):
+        ForecastConfig(bms_soc_std=math.nan)
 
 
 def test_contract_and_sanity():
@@ -279,6 +331,32 @@ def test_command_bag_equals_csv(short_trip, tmp_path, capsys):
     for ca, cb in zip(a['checkpoints'], b['checkpoints']):
         for k in ('time_s', 'distance_m', 'predicted_energy_wh', 'predicted_end_soc'):
             assert cb[k] == pytest.approx(ca[k], rel=1e-6, abs=1e-6), k
+        # the bag's reference/bms_soc is the CSV's SoC [%] column: the same SOC basis
+        assert ca['soc_basis'] == cb['soc_basis'] == 'bms'
+        assert cb['soc_at_checkpoint'] == pytest.approx(ca['soc_at_checkpoint'], abs=1e-6)
+
+
+def test_command_soc_basis(short_trip, tmp_path, capsys):
+    assert _cmd([str(short_trip), '--at', '0.5', '--soc-basis', 'ekf', '--json']) == 0
+    e = json.loads(capsys.readouterr().out)['checkpoints'][0]
+    assert _cmd([str(short_trip), '--at', '0.5', '--json']) == 0
+    b = json.loads(capsys.readouterr().out)['checkpoints'][0]
+    assert e['soc_basis'] == 'ekf' and b['soc_basis'] == 'bms'
+    assert e['soc_at_checkpoint'] == e['ekf_soc_at_checkpoint'] == b['ekf_soc_at_checkpoint']
+    # a log without its SoC column: auto falls back to the EKF, bms is a one-line error
+    lines = short_trip.read_text(encoding='latin-1').split('\n')
+    head = lines[0].split(';')
+    j = next(i for i, c in enumerate(head) if c.startswith('SoC'))
+    rows = [ln.split(';') for ln in lines[1:] if ln]
+    for r in rows:
+        r[j] = ''
+    p = tmp_path / 'TripB05.csv'
+    p.write_text('\n'.join([lines[0]] + [';'.join(r) for r in rows]) + '\n', encoding='latin-1')
+    assert _cmd([str(p), '--at', '0.5', '--json']) == 0
+    assert json.loads(capsys.readouterr().out)['checkpoints'][0]['soc_basis'] == 'ekf'
+    assert _cmd([str(p), '--at', '0.5', '--soc-basis', 'bms']) == 2
+    err = capsys.readouterr().err
+    assert 'no BMS SoC' in err and err.count('error:') == 1 and 'Traceback' not in err
 
 
 @pytest.mark.parametrize(

@@ -38,9 +38,8 @@ def test_forecast_on_two_fit_trips():
         assert abs(r.err('cal')) < 6.0, (r.trip, r.err('cal'))
         assert r.inside, r.trip
         assert abs(r.err('cal')) < abs(r.err('hist'))
-        assert (
-            abs(r.soc_end_oracle - r.soc_end_bms) < 0.01
-        )  # energy ahead -> SOC drop, oracle start
+        # the end SOC from the BMS's SoC at the checkpoint (measured: A09 +0.38, B05 -0.22 pt)
+        assert r.soc_basis == 'bms' and abs(r.soc_end_pred - r.soc_end_bms) < 0.01
 
 
 def test_oracle_calibration_on_two_fit_trips():

@@ -1,11 +1,15 @@
 """``bev forecast``: the energy and end SOC of the rest of a logged drive, at checkpoints.
 
     bev forecast TRIP --at 0.2,0.4,0.6 [--route actual|plan] [--segment-m M]
-                 [--no-calibration] [--json] [--vehicle PRESET] [--mass-kg KG]
+                 [--no-calibration] [--soc-basis auto|bms|ekf] [--json]
+                 [--vehicle PRESET] [--mass-kg KG]
 
 TRIP is a TUM trip CSV (as ``bev import-tum`` reads it) or a bag written by ``bev import-tum``
 (read with ``bev_energy_model.bag.reader``: ``drive_sample``, ``battery/state`` - or a run's
-``pack/battery_state`` - and ``vehicle/hvac_power``).  At each checkpoint (a fraction of the
+``pack/battery_state`` -, ``vehicle/hvac_power`` and the BMS's SoC ``reference/bms_soc``).
+The end SOC starts from the BMS's reported SoC at the checkpoint where the drive has it
+(``--soc-basis``, ``core.forecast``: the SoC the driver will see on arrival), else from the SOC
+EKF's estimate.  At each checkpoint (a fraction of the
 drive's distance) the online chain of the core runs over the drive up to the checkpoint and the
 rest is predicted from the remaining logged speed and grade only (``--route actual``,
 ``core.forecast``), or from the plan of the remaining part (``--route plan``: ``bev route
@@ -65,6 +69,15 @@ def register(subparsers) -> argparse.ArgumentParser:
         '--no-calibration',
         action='store_true',
         help='open loop: the preset as it is, no online load calibration',
+    )
+    p.add_argument(
+        '--soc-basis',
+        choices=('auto', 'bms', 'ekf'),
+        default='auto',
+        help="the SOC the end SOC starts from: auto (default): the BMS's reported SoC where the "
+        "drive has it up to the checkpoint (the CSV's SoC [%%] column, a bag's "
+        "reference/bms_soc), else the SOC EKF's estimate; bms: the BMS's or an error; ekf: the "
+        "EKF's always (the EKF's estimate is reported beside it either way)",
     )
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument(
@@ -158,17 +171,21 @@ def load_bag_trip(path, base_load_w=None):
                     'the forecast needs V and I'
                 )
             hv = names.get('vehicle/hvac_power')
-            wanted = [names['drive_sample'], meas] + ([hv] if hv else [])
+            bms = names.get('reference/bms_soc')
             kinds = {names['drive_sample']: 'drive', meas: 'battery'}
             if hv:
                 kinds[hv] = 'hvac'
+            if bms:
+                kinds[bms] = 'bms'
+            wanted = list(kinds)
             fast = {
                 'drive': _Cdr.drive_sample,
                 'battery': _Cdr.battery_state,
                 'hvac': _Cdr.float64,
+                'bms': _Cdr.battery_percentage,
             }
             use_fast = _fast_ok(r, kinds)
-            ds, bs, hs = [], {}, {}
+            ds, bs, hs, ss = [], {}, {}, {}
             for m in r.messages(topics=wanted, deserialize=not use_fast, log_time_order=False):
                 kind = kinds[m.topic]
                 val = fast[kind](m.data) if use_fast else _slow(kind, m.msg)
@@ -176,6 +193,8 @@ def load_bag_trip(path, base_load_w=None):
                     ds.append(val)
                 elif kind == 'battery':
                     bs[val[0]] = val[1:]
+                elif kind == 'bms':
+                    ss[val[0]] = val[1]
                 else:
                     hs[m.log_time_ns] = val
     except BagError as exc:
@@ -191,6 +210,7 @@ def load_bag_trip(path, base_load_w=None):
     nan = (math.nan, math.nan, math.nan)
     pk = np.array([bs.get(int(k), nan) for k in ns], dtype=float)
     hvac = np.array([hs.get(int(k), math.nan) for k in ns], dtype=float)
+    bms_soc = np.array([ss.get(int(k), math.nan) for k in ns], dtype=float)
     aux = arr[:, 2]
     if not np.isfinite(aux).any():
         aux = np.full(len(ns), base)
@@ -211,7 +231,7 @@ def load_bag_trip(path, base_load_w=None):
         pack_current_a=pk[:, 1],
         battery_temperature_c=pk[:, 2],
         ambient_temperature_c=arr[:, 3],
-        bms_soc=np.full(len(ns), math.nan),
+        bms_soc=bms_soc,
     )
 
 
@@ -266,6 +286,15 @@ class _Cdr:
         v, temp, i = struct.unpack_from(e + 'fff', data, cls._al(off, 4))
         return ns, v, -i, temp
 
+    @classmethod
+    def battery_percentage(cls, data: bytes):
+        """(stamp ns, percentage [0..1]) of a BatteryState."""
+        import struct
+
+        e, ns, off = cls._after_header(data)
+        (pct,) = struct.unpack_from(e + 'f', data, cls._al(off, 4) + 24)
+        return ns, pct
+
     @staticmethod
     def float64(data: bytes) -> float:
         import struct
@@ -296,6 +325,16 @@ _LAYOUTS = {
         ('float32', 'current'),
     ],
     'hvac': [('float64', 'data')],
+    'bms': [
+        ('std_msgs/Header', 'header'),
+        ('float32', 'voltage'),
+        ('float32', 'temperature'),
+        ('float32', 'current'),
+        ('float32', 'charge'),
+        ('float32', 'capacity'),
+        ('float32', 'design_capacity'),
+        ('float32', 'percentage'),
+    ],
 }
 
 
@@ -344,6 +383,8 @@ def _slow(kind: str, msg):
         )
     if kind == 'battery':  # BatteryState: current < 0 discharging; ours + = discharging
         return (_stamp(msg), msg.voltage, -msg.current, msg.temperature)
+    if kind == 'bms':
+        return (_stamp(msg), msg.percentage)
     return msg.data
 
 
@@ -384,7 +425,7 @@ def main(args) -> int:
         return _err(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except OSError as exc:
         return _err(f'{exc.filename or args.trip}: {exc.strerror or exc}')
-    cfg = ForecastConfig()
+    cfg = ForecastConfig(soc_basis=getattr(args, 'soc_basis', 'auto'))
     if args.base_load_w is not None:
         cfg = replace(cfg, base_load_w=float(args.base_load_w))
     try:
@@ -414,7 +455,8 @@ def _print_table(fc, trip) -> None:
     )
     hdr = (
         f'{"at":>5} {"t [s]":>7} {"km":>6} {"km left":>7} {"energy ahead Wh [90 %]":>25} '
-        f'{"end SOC % [90 %]":>20} {"SOC now %":>9} {"rolling":>7} {"aero":>5} {"aux W":>6}'
+        f'{"end SOC % [90 %]":>20} {"SOC now %":>9} {"EKF %":>5} {"rolling":>7} {"aero":>5} '
+        f'{"aux W":>6}'
     )
     print(hdr)
     print('-' * len(hdr))
@@ -426,14 +468,16 @@ def _print_table(fc, trip) -> None:
             f'{c.predicted_energy_wh:7.0f} [{c.predicted_energy_lower_wh:6.0f}, '
             f'{c.predicted_energy_upper_wh:6.0f}]  '
             f'{100 * c.predicted_end_soc:5.1f} [{100 * c.predicted_end_soc_lower:5.1f}, '
-            f'{100 * c.predicted_end_soc_upper:5.1f}] {100 * c.soc_at_checkpoint:9.1f} '
+            f'{100 * c.predicted_end_soc_upper:5.1f}] {100 * c.soc_at_checkpoint:5.1f} '
+            f'{c.soc_basis:>3} {100 * c.ekf_soc_at_checkpoint:5.1f} '
             f'{v.get("rolling", 1.0):7.2f} {v.get("aero", 1.0):5.2f} '
             f'{c.calibration["aux_offset_w"]:6.0f}'
         )
     print(
         '  energy: battery terminal energy from the checkpoint to the end (+ = discharge); SOC on '
-        "the basis of the vehicle's capacity; rolling/aero: calibrated factors on the preset; "
-        'aux W: unlogged aux draw'
+        "the basis of the vehicle's capacity; SOC now: the end SOC's start (bms: the BMS's "
+        "reported SoC, ekf: the SOC EKF's), EKF: the EKF's estimate; rolling/aero: calibrated "
+        'factors on the preset; aux W: unlogged aux draw'
     )
     if fc.rejected_samples:
         print(

@@ -25,9 +25,22 @@ the trace) driven as ``core.route``'s synthetic speed profile by ``core.arrival.
 same.
 
 ``--no-calibration`` (``calibrate=False``) is the same chain with the preset's parameters and no
-unlogged draw (the prior, i.e. open loop).  The end SOC starts at the EKF's SOC (basis: the
-vehicle's ``capacity_ah``; for the TUM car 61.8 Ah, the basis of the log's ``SoC [%]``) and
-follows the predicted current of the calibrated chain.
+unlogged draw (the prior, i.e. open loop).  The end SOC starts at the checkpoint's SOC (below)
+and follows the predicted current of the calibrated chain (basis: the vehicle's
+``capacity_ah``; for the TUM car 61.8 Ah, the basis of the log's ``SoC [%]``).
+
+SOC basis (``ForecastConfig.soc_basis``, ``bev forecast --soc-basis``): the SOC a driver will see
+on arrival is the one the car's BMS reports.  Where the drive carries the BMS's SoC up to the
+checkpoint (the TUM log's ``SoC [%]`` column, an imported bag's ``reference/bms_soc``), the end
+SOC starts from its last reading at or before the checkpoint (carried to the checkpoint by a
+coulomb count of the measured current; a reading older than ``bms_max_age_s`` is none), with
+``bms_soc_std`` as its 1 sigma: ``soc_basis`` 'bms' in the output.  Else, or with 'ekf', it
+starts from the SOC EKF's estimate, with the EKF's variance.  The two differ: on the shared TUM
+trips a coulomb count of the measured current from the BMS's first reading stays within 0.1
+point of the BMS over a whole drive, while the EKF's estimate (a voltage-model estimate from a
+cold start) sits up to 4-5 points from it on cold trips (``validate_ekf.py``, issue 15's note) -
+an offset that a forecast of the BMS's SoC on arrival would carry to the end.  The EKF's
+estimate is reported beside it (``ekf_soc_at_checkpoint``); nothing after the checkpoint is read.
 
 Bounds (``confidence``, default 90 %): the forecast's variance is the sum of
 * the calibration's: ``J P J^T`` with ``J = dE/dx`` over the remaining drive (rolling, aero, aux,
@@ -37,7 +50,7 @@ Bounds (``confidence``, default 90 %): the forecast's variance is the sum of
   error (``hvac_std_w`` x remaining time);
 * the model's residual error, ``model_rel_std`` x E (measured on the fit trips,
   ``validate/validate_forecast.py``);
-and the end SOC's adds the EKF's SOC variance at the checkpoint.
+and the end SOC's adds the variance of the SOC at the checkpoint (the BMS's or the EKF's).
 
 HVAC ahead (:class:`HvacBelief`): the measured HVAC power now (an EMA over ``now_time_s``) relaxes
 with the cabin's time constant towards the steady demand of the ambient temperature,
@@ -76,6 +89,10 @@ __all__ = [
     'TripForecast',
     'TUM_EKF_CONFIG',
     'TUM_TEST_MASS_KG',
+    'SOC_BASES',
+    'StartSoc',
+    'bms_soc_at',
+    'start_soc',
     'checkpoint_indices',
     'forecast_trip',
     'history_forecast_wh',
@@ -92,6 +109,9 @@ TUM_TEST_MASS_KG = 1370.0
 #: real-pack calibration (core/ekf/battery_calibration.py, identified and validated by
 #: validate/validate_ekf.py, whose REAL_CFG is this; a test keeps the two equal).
 TUM_EKF_CONFIG = config_for_vehicle('tum_i3_battery_identified')
+
+#: the values of ``ForecastConfig.soc_basis``
+SOC_BASES = ('auto', 'bms', 'ekf')
 
 
 @dataclass(frozen=True)
@@ -110,6 +130,24 @@ class ForecastConfig:
     #                           whose road load and aux stay constant, e.g. a simulation)
     ekf_init_current_a: float = 5.0  # |I| below this: the first such voltage gives the EKF's
     #                                  start SOC by OCV inversion (else the first sample's)
+    # the SOC the end SOC starts from (see the module doc, "SOC basis"): 'auto' = the BMS's
+    # reported SoC where the drive has one up to the checkpoint, else the EKF's; 'bms' = the
+    # BMS's or an error; 'ekf' = the EKF's always
+    soc_basis: str = 'auto'
+    # 1 sigma of the BMS SoC as the basis [1]: its resolution (0.01-0.05 points in the TUM logs)
+    # and its drift from a coulomb count of the measured current over a drive (< 0.1 point on
+    # the fit trips, validate_forecast.py --part real)
+    bms_soc_std: float = 0.002
+    bms_max_age_s: float = 600.0  # a BMS reading older than this at the checkpoint is none [s]
+
+    def __post_init__(self):
+        if self.soc_basis not in SOC_BASES:
+            raise ValueError(f'ForecastConfig.soc_basis must be one of {SOC_BASES}, got '
+                             f'{self.soc_basis!r}')
+        for name in ('bms_soc_std', 'bms_max_age_s'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f'ForecastConfig.{name} must be finite and >= 0, got {v!r}')
 
 
 @dataclass
@@ -134,6 +172,11 @@ class Checkpoint:
     aux_ahead_mean_w: float
     calibration: Dict[str, object]
     parts_wh: Dict[str, float] = field(default_factory=dict)
+    #: what ``soc_at_checkpoint`` (the end SOC's start) is: 'bms' (the BMS's reported SoC) or
+    #: 'ekf' (the SOC EKF's estimate); the EKF's estimate is kept beside it either way
+    soc_basis: str = 'ekf'
+    ekf_soc_at_checkpoint: float = math.nan
+    ekf_soc_std_at_checkpoint: float = math.nan
 
     def as_dict(self) -> Dict[str, object]:
         return {
@@ -150,6 +193,9 @@ class Checkpoint:
             'remaining_time_s': self.remaining_time_s,
             'soc_at_checkpoint': self.soc_at_checkpoint,
             'soc_std_at_checkpoint': self.soc_std_at_checkpoint,
+            'soc_basis': self.soc_basis,
+            'ekf_soc_at_checkpoint': self.ekf_soc_at_checkpoint,
+            'ekf_soc_std_at_checkpoint': self.ekf_soc_std_at_checkpoint,
             'aux_ahead_mean_w': self.aux_ahead_mean_w,
             'calibration': self.calibration,
         }
@@ -238,6 +284,55 @@ def _ekf_start_soc(ekf_vehicle: VehicleParams, cfg: ForecastConfig, trip: TripDa
     return min(1.0, max(0.0, e.soc_from_ocv(ocv)))
 
 
+@dataclass(frozen=True)
+class StartSoc:
+    """The SOC a checkpoint's end SOC starts from (see the module doc, "SOC basis")."""
+
+    soc: float
+    var: float
+    basis: str  # 'bms' or 'ekf'
+    ekf_soc: float
+    ekf_var: float
+
+
+def bms_soc_at(trip: TripData, k: int, capacity_ah: float, max_age_s: float) -> Optional[float]:
+    """The BMS's reported SoC at sample ``k`` [1]: its last valid reading (finite, in [0, 1]) at
+    or before ``k``, carried to ``k`` by a coulomb count of the measured current since it (a
+    missing current counts 0 A); None when there is no reading within ``max_age_s`` before
+    ``k``.  Reads nothing after ``k``."""
+    soc = np.asarray(trip.bms_soc[: k + 1], dtype=float)
+    ok = np.flatnonzero(np.isfinite(soc) & (soc >= 0.0) & (soc <= 1.0))
+    if not ok.size:
+        return None
+    j = int(ok[-1])
+    t = trip.time_s
+    if not t[k] - t[j] <= max_age_s:
+        return None
+    if j == k:
+        return float(soc[j])
+    i = np.nan_to_num(np.asarray(trip.pack_current_a[j : k + 1], dtype=float))
+    q_as = float(np.sum(0.5 * (i[1:] + i[:-1]) * np.diff(t[j : k + 1])))
+    return float(soc[j]) - q_as / (3600.0 * capacity_ah)
+
+
+def start_soc(
+    trip: TripData, k: int, ekf: Dict[str, np.ndarray], vehicle: VehicleParams, cfg
+) -> StartSoc:
+    """The start of the end SOC at checkpoint ``k`` by ``cfg.soc_basis`` (ValueError for 'bms'
+    without a BMS reading)."""
+    e, ev = float(ekf['soc'][k]), max(float(ekf['soc_variance'][k]), 0.0)
+    if cfg.soc_basis != 'ekf':
+        b = bms_soc_at(trip, k, vehicle.capacity_ah, cfg.bms_max_age_s)
+        if b is not None:
+            return StartSoc(b, cfg.bms_soc_std**2, 'bms', e, ev)
+        if cfg.soc_basis == 'bms':
+            raise ValueError(
+                f'{trip.name}: no BMS SoC within {cfg.bms_max_age_s:g} s before the checkpoint '
+                f'at {trip.time_s[k] - trip.time_s[0]:.1f} s (soc basis bms)'
+            )
+    return StartSoc(e, ev, 'ekf', e, ev)
+
+
 def forecast_trip(
     vehicle: VehicleParams,
     trip: TripData,
@@ -296,8 +391,9 @@ def forecast_trip(
     planner = _Planner(vehicle, config, segment_m, profile) if route == 'plan' else None
     for f, k in zip(fractions, ks):
         cal = cal_run.snapshots[k] if calibrate else _prior_calibration(vehicle, config, ref, k)
+        s0 = start_soc(trip, k, ekf, vehicle, config)
         if planner is not None:
-            cps.append(planner.predict(trip, k, float(f), cal, ekf, tb, calibrate, hv_now[k]))
+            cps.append(planner.predict(trip, k, float(f), cal, s0, tb, calibrate, hv_now[k]))
             continue
         cps.append(
             _predict(
@@ -306,7 +402,7 @@ def forecast_trip(
                 k,
                 float(f),
                 cal,
-                ekf,
+                s0,
                 tb,
                 gain,
                 config,
@@ -330,15 +426,14 @@ class _Planner:
         self.est = ArrivalEstimator(vehicle, ArrivalConfig(forecast=config, profile=prof))
         self.cfg = config
 
-    def predict(self, trip, k, frac, cal, ekf, tb, calibrated, hv_now) -> Checkpoint:
+    def predict(self, trip, k, frac, cal, s0, tb, calibrated, hv_now) -> Checkpoint:
         from .route import plan_from_trace
 
         t, v = trip.time_s, trip.speed_mps
         plan = plan_from_trace(
             t[k:], v[k:], trip.grade_rad[k:], self.segment_m, plan_id=f'{trip.name}@{k}'
         )
-        soc_k = float(ekf['soc'][k])
-        soc_var = float(ekf['soc_variance'][k])
+        soc_k, soc_var = s0.soc, s0.var
         self.est.set_plan(plan, soc_k, cal, float(v[k]), float(tb[k]), calibrated)
         amb = self.cfg.hvac.ambient_now(t, trip.ambient_temperature_c, k)
         r = self.est.estimate(0.0, soc_k, soc_var, cal, hv_now, amb, calibrated)
@@ -366,7 +461,16 @@ class _Planner:
                 'profile_time_s': r.time_to_go_s,
                 **{f'std_{n}': x for n, x in r.std_parts_wh.items()},
             },
+            **_soc_fields(s0),
         )
+
+
+def _soc_fields(s0: StartSoc) -> Dict[str, object]:
+    return dict(
+        soc_basis=s0.basis,
+        ekf_soc_at_checkpoint=s0.ekf_soc,
+        ekf_soc_std_at_checkpoint=math.sqrt(s0.ekf_var),
+    )
 
 
 def _prior_calibration(vehicle, config, ref, k) -> Calibration:
@@ -539,12 +643,11 @@ def predict_energy(
     )
 
 
-def _predict(vehicle, trip, k, frac, cal, ekf, tb, gain, cfg, zq, calibrated, hv_now):
+def _predict(vehicle, trip, k, frac, cal, s0, tb, gain, cfg, zq, calibrated, hv_now):
     s_ahead = trip.time_s[k:] - trip.time_s[k]
     hv = cfg.hvac
     amb = hv.ambient_now(trip.time_s, trip.ambient_temperature_c, k)
-    soc_k = float(ekf['soc'][k])
-    soc_var = float(ekf['soc_variance'][k])
+    soc_k, soc_var = s0.soc, s0.var
     pr = predict_energy(
         vehicle,
         cal,
@@ -579,4 +682,5 @@ def _predict(vehicle, trip, k, frac, cal, ekf, tb, gain, cfg, zq, calibrated, hv
         aux_ahead_mean_w=pr.aux_ahead_mean_w,
         calibration=cal.as_dict(),
         parts_wh=pr.parts_wh,
+        **_soc_fields(s0),
     )

@@ -18,7 +18,9 @@ class TripData:
 
     ``aux_power_w``: the aux power input of the model (logged HVAC + LV base load, as
     ``bev import-tum`` writes it into ``DriveSample.aux_power_w``); ``hvac_power_w``: the logged
-    HVAC part alone (``vehicle/hvac_power``).  ``bms_soc`` is evaluation only (NaN = none).
+    HVAC part alone (``vehicle/hvac_power``).  ``bms_soc``: the BMS's reported SoC [0..1] (NaN =
+    none): what a check compares with, and the SOC a forecast starts from at a checkpoint
+    (``core.forecast``, "SOC basis"; never a reading after the checkpoint).
     """
 
     name: str

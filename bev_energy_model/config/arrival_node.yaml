@@ -15,6 +15,10 @@ arrival:
     confidence: 0.9
     # measured pack (sensor_msgs/BatteryState) whose temperature sets the regen limit; '' = none. Read-only after start.
     battery_state_topic: pack/battery_state
+    # the car's BMS SoC (sensor_msgs/BatteryState percentage, 0..1): where a reading is held within bms_max_age_s, the SOC on arrival starts from it (carried by the change of soc_estimate since the reading; core.forecast, SOC basis); '' = from soc_estimate. Read-only after start.
+    bms_soc_topic: ''
+    # a BMS reading older than this (input time) is none: the SOC on arrival starts from soc_estimate [s] (range 0.0 .. 86400.0). Can be changed at run time.
+    bms_max_age_s: 600.0
     # drive samples faster than this are ignored for the distance [m/s] (range 1.0 .. 200.0). Can be changed at run time.
     max_speed_mps: 70.0
     # vehicle mass in place of the preset's mass_kg (as model_node's: the calibration's factors are relative to it; e.g. the TUM test car as driven, 1370 kg, which bev import-tum's bags ask for); -1 = the preset's [kg] (range -1.0 .. 60000.0). Read-only after start.

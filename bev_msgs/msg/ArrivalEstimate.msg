@@ -3,7 +3,7 @@
 # of arriving above the minimum SOC and the margin.  core/arrival.py explains the model.
 #
 # Energies + = discharge, battery terminal energy.  SOC on the basis of the vehicle preset's
-# capacity (the EKF's).  Bounds at `confidence` (two-sided, normal); their variance carries the
+# capacity (the EKF's, and the BMS's SoC of the TUM car).  Bounds at `confidence` (two-sided, normal); their variance carries the
 # SOC estimate's variance, the calibration's std (or the preset prior's), the plan-to-profile
 # uncertainty (the price of not knowing the driver, measured on real trips) and the model's
 # residual error.  No field is ever NaN: numbers that do not apply are 0 (see status).
@@ -36,7 +36,11 @@ float64 energy_to_go_lower_wh     # [Wh]
 float64 energy_to_go_upper_wh     # [Wh]
 float64 energy_std_wh             # 1 sigma [Wh]
 
-float64 soc_now                   # SOC estimate used [1]
+float64 soc_now                   # SOC the estimate starts from [1] (see soc_basis)
+string soc_basis                  # what soc_now is: "bms" = the BMS's reported SoC (arrival_node
+#                                   bms_soc_topic; the last reading, carried by the change of
+#                                   soc_estimate since it), "ekf" = soc_estimate
+float64 ekf_soc_now               # the EKF's SOC estimate (soc_estimate) [1]; 0 before the first
 float64 soc_at_arrival            # predicted SOC at the end of the plan [1]; < 0: what the route
 #                                   needs below empty
 float64 soc_at_arrival_lower      # [1]

@@ -230,3 +230,51 @@ def test_a_forward_stamp_jump_adds_no_progress(rig):
     assert rig.spin(
         lambda: 'arrival' in rig.diag and rig.last_diag('arrival')[2].get('gap_restarts') == '1'
     )
+
+
+def test_the_bms_soc_is_the_basis_where_a_reading_is_held(rig):
+    """bms_soc_topic: the SOC on arrival starts from the BMS's reading, carried by the change of
+    soc_estimate since it; a bad reading is counted and the one before kept; a stale one (older
+    than bms_max_age_s) gives way to soc_estimate."""
+    from sensor_msgs.msg import BatteryState
+
+    r = _Rig(rig, bms_soc_topic='bms/soc', bms_max_age_s=15.0)
+    bms = rig.probe.create_publisher(BatteryState, 'bms/soc', data_qos())
+    node = r.start()
+    assert rig.spin(lambda: bms.get_subscription_count() >= 1)
+    r.plan_pub.publish(_plan_msg(3000.0))
+    assert rig.spin(lambda: node.plans_received == 1)
+    t, v = _drive(300)
+    r.feed(t[:100], v[:100], soc=0.70)
+    assert rig.spin(lambda: r.out and r.out[-1].status == r.out[-1].STATUS_OK)
+    assert r.out[-1].soc_basis == 'ekf' and r.out[-1].soc_now == 0.70
+    sd_ekf_wh = r.out[-1].std_soc_now_wh  # from the EKF's variance, 1e-5
+
+    def reading(pct, stamp):
+        m = BatteryState(percentage=pct)
+        m.header.stamp = s_to_stamp(stamp)
+        n = node.bms_received
+        bms.publish(m)
+        assert rig.spin(lambda: node.bms_received == n + 1)
+
+    reading(0.66, float(t[99]))  # the BMS 4 points below the EKF
+    n = len(r.out)
+    r.feed(t[100:200], v[100:200], soc=0.69)  # the EKF 1 point lower since the reading
+    assert rig.spin(lambda: len(r.out) >= n + 5)
+    last = r.out[-1]
+    assert last.soc_basis == 'bms' and last.soc_now == pytest.approx(0.65, abs=1e-6)
+    assert last.ekf_soc_now == pytest.approx(0.69) and last.soc_at_arrival < 0.65
+    # its 1 sigma is the BMS reading's, not the EKF's: the SOC part of the bounds
+    from bev_energy_model.core.forecast import ForecastConfig
+
+    want = ForecastConfig().bms_soc_std / math.sqrt(1e-5)
+    assert last.std_soc_now_wh / sd_ekf_wh == pytest.approx(want, rel=0.05)
+    for bad in (math.nan, 1.5, -0.1):
+        reading(bad, float(t[199]))
+    assert node.counters['bms_soc_invalid'] == 3 and node._bms[1] == pytest.approx(0.66)
+    # 15 s after the reading: the EKF's again
+    n = len(r.out)
+    r.feed(t[200:], v[200:], soc=0.68)
+    assert rig.spin(lambda: len(r.out) >= n + 5)
+    assert r.out[-1].soc_basis == 'ekf' and r.out[-1].soc_now == pytest.approx(0.68)
+    assert node.counters.get('callback_exception', 0) == 0

@@ -218,11 +218,20 @@ def test_replay_route_uses_model_node_calibration(trip_replay, tmp_path):
     }
     cal = calibration_from_fields(fields)
     se = [m for m in b['soc_estimate'] if abs(stamp(m) - tl) < 1e-9][-1]
+    # the SOC on the BMS's basis (the bag's reference/bms_soc: bev replay sets bms_soc_topic),
+    # the EKF's beside it: the BMS reading at the stamp, within the EKF's change over a sample
+    assert par['arrival']['bms_soc_topic'] == '/reference/bms_soc'
+    assert last.soc_basis == 'bms' and last.ekf_soc_now == pytest.approx(se.soc)
+    ref = [m for m in b['reference/bms_soc'] if stamp(m) <= tl + 1e-9][-1]
+    assert last.soc_now == pytest.approx(ref.percentage, abs=2e-4)
+    assert abs(se.soc - ref.percentage) > 0.002  # (the two differ here: the basis is the BMS's)
+    from bev_energy_model.core.forecast import ForecastConfig
+
     veh = dataclasses.replace(load_vehicle(par['arrival']['vehicle']), mass_kg=1370.0)
     est = ArrivalEstimator(veh, ArrivalConfig())
     est.set_plan(plan, se.soc, cal)
-    r = est.estimate(last.progress_m, se.soc, se.soc_variance, cal).msg_fields()
-    assert last.soc_now == pytest.approx(se.soc)
+    soc_var = ForecastConfig().bms_soc_std ** 2
+    r = est.estimate(last.progress_m, last.soc_now, soc_var, cal).msg_fields()
     assert last.energy_to_go_wh == pytest.approx(r['energy_to_go_wh'], rel=0.01)
     assert last.soc_at_arrival == pytest.approx(r['soc_at_arrival'], abs=0.002)
     # the report: its arrival section is the bag's last estimate, against the BMS at the end

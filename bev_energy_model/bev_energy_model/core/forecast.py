@@ -142,8 +142,9 @@ class ForecastConfig:
 
     def __post_init__(self):
         if self.soc_basis not in SOC_BASES:
-            raise ValueError(f'ForecastConfig.soc_basis must be one of {SOC_BASES}, got '
-                             f'{self.soc_basis!r}')
+            raise ValueError(
+                f'ForecastConfig.soc_basis must be one of {SOC_BASES}, got {self.soc_basis!r}'
+            )
         for name in ('bms_soc_std', 'bms_max_age_s'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

@@ -22,8 +22,19 @@ Topics
   model_calibration       bev_msgs/ModelCalibration in   optional: the calibration now
   battery_state_topic     sensor_msgs/BatteryState  in   the measured pack: battery temperature
                                                          (regen limit), optional
+  bms_soc_topic           sensor_msgs/BatteryState  in   the BMS's reported SoC (percentage),
+                                                         optional: the SOC on arrival starts
+                                                         from it (below)
   arrival_estimate        bev_msgs/ArrivalEstimate  out  every publish_period_s of input time,
                                                          and at once on a new plan
+
+SOC basis (``core.forecast``, "SOC basis"; ``soc_basis`` of the estimate): the SOC a driver sees
+on arrival is the one the car's BMS reports.  With ``bms_soc_topic`` set (``bev replay`` of a
+``bev import-tum`` bag sets ``reference/bms_soc``, the log's SoC), the SOC now is the last BMS
+reading held within ``bms_max_age_s`` of input time, carried to now by the change of
+``soc_estimate`` since the reading (the EKF's change over seconds is its coulomb count), with
+``ForecastConfig.bms_soc_std`` as its 1 sigma: ``soc_basis`` "bms"; else ``soc_estimate`` with
+its variance: "ekf".  ``ekf_soc_now`` is the EKF's either way.
 
 Answers (``status`` and ``message`` of the estimate; logged; in /diagnostics):
   a plan that cannot be driven (no segments, NaN / negative / absurd lengths, speeds, stops,
@@ -36,8 +47,9 @@ Answers (``status`` and ``message`` of the estimate; logged; in /diagnostics):
   replaced by 0).
 Input rules (counted by reason, logged throttled): ``drive_sample_invalid`` (non-finite,
 negative or above max_speed_mps), ``drive_sample_stamp_not_increasing``, ``soc_estimate_invalid``
-(non-finite SOC or variance); a stamp more than ``time_jump_reset_s`` back restarts the distance
-(a looped bag: the plan's origin restarts with it).
+(non-finite SOC or variance), ``bms_soc_invalid`` (a percentage that is not finite or not in
+[0, 1]: the reading before it is kept); a stamp more than ``time_jump_reset_s`` back restarts
+the distance (a looped bag: the plan's origin restarts with it).
 
 ``route_file`` (a plan CSV, ``bev route from-trip``): the node reads it at start-up (a file that
 cannot be read or driven is a start-up error) and publishes it latched on ``route_plan``, as a
@@ -148,6 +160,11 @@ class ArrivalNode(ChainNode):
         self.subscribe(ModelCalibration, 'model_calibration', self._on_calibration, qos)
         if p['battery_state_topic']:
             self.subscribe(BatteryState, p['battery_state_topic'], self._on_battery, qos)
+        if p['bms_soc_topic']:
+            self.subscribe(BatteryState, p['bms_soc_topic'], self._on_bms, qos)
+        # the last BMS reading: (stamp [s], SoC, the EKF's SOC then or None)
+        self._bms: Optional[tuple] = None
+        self.bms_received = 0
         self.received = 0
         self.soc_received = 0
         self.drive_received = 0
@@ -171,7 +188,7 @@ class ArrivalNode(ChainNode):
         self._soc_var = 0.0
         self._t_pub: Optional[float] = None
         self._last_header = None
-        self._pending: deque = deque()  # (stamp, header, soc, var) waiting for the distance
+        self._pending: deque = deque()  # (stamp, header, soc, var, basis) awaiting the distance
         self.diag = NodeDiagnostics(
             self,
             self.params,
@@ -201,6 +218,8 @@ class ArrivalNode(ChainNode):
             'plan_id': self._plan_id,
             'plans_received': self.plans_received,
             'plans_rejected': self.plans_rejected,
+            'soc_basis': self.last.soc_basis if self.last else '',
+            'bms_readings': self.bms_received,
             'calibration_source': (
                 'model_calibration'
                 if self._calibration is not None
@@ -339,8 +358,26 @@ class ArrivalNode(ChainNode):
         t = stamp_to_s(msg.header.stamp)
         if first or self._due(t):
             self._t_pub = t
-            self._pending.append((t, msg.header, self._soc, self._soc_var))
+            self._pending.append((t, msg.header, *self._soc_now(t)))
             self._flush()
+
+    def _soc_now(self, t: Optional[float]):
+        """(SOC, variance, basis) the estimate starts from at input time ``t`` (module doc,
+        SOC basis); (None, 0, 'ekf') before the first soc_estimate."""
+        b = self._bms
+        if self._soc is None:
+            return None, 0.0, 'ekf'
+        if b is not None and t is not None and abs(t - b[0]) <= self.params['bms_max_age_s']:
+            carried = b[1] + (self._soc - b[2] if b[2] is not None else 0.0)
+            return carried, self.config.forecast.bms_soc_std**2, 'bms'
+        return self._soc, self._soc_var, 'ekf'
+
+    def _on_bms(self, msg: BatteryState):
+        self.bms_received += 1
+        pct = msg.percentage
+        if not (math.isfinite(pct) and 0.0 <= pct <= 1.0):
+            return self._reject('bms_soc_invalid', f'BMS SoC ignored: percentage {pct!r}')
+        self._bms = (stamp_to_s(msg.header.stamp), float(pct), self._soc)
 
     def _on_calibration(self, msg: ModelCalibration):
         fields = {k: getattr(msg, k) for k in msg.get_fields_and_field_types() if k != 'header'}
@@ -363,8 +400,8 @@ class ArrivalNode(ChainNode):
         """The end of the input: the estimates still waiting for a later drive sample are made
         with the last distance driven (nothing more is coming)."""
         while self._pending:
-            _, header, soc, var = self._pending.popleft()
-            self._emit(header, self.distance_m, soc, var)
+            _, header, soc, var, basis = self._pending.popleft()
+            self._emit(header, self.distance_m, soc, var, basis)
 
     def summary_items(self):
         """The last estimate for the run's summary (``arrival``)."""
@@ -408,7 +445,7 @@ class ArrivalNode(ChainNode):
         header = msg.header if t > 0 else self._last_header
         if header is None:
             return  # no input time yet to stamp an answer with: the first input answers
-        self._emit(header, self.distance_m, self._soc, self._soc_var)
+        self._emit(header, self.distance_m, *self._soc_now(stamp_to_s(header.stamp)))
 
     def _anchor(self):
         """The plan's origin in distance driven, once the drive has reached its stamp."""
@@ -502,14 +539,14 @@ class ArrivalNode(ChainNode):
 
     def _flush(self):
         while self._pending:
-            t, header, soc, var = self._pending[0]
+            t, header, soc, var, basis = self._pending[0]
             d = self._distance_for(t)
             if d is None:
                 return
             self._pending.popleft()
-            self._emit(header, d, soc, var)
+            self._emit(header, d, soc, var, basis)
 
-    def _emit(self, header, distance_m: float, soc: Optional[float], soc_var: float):
+    def _emit(self, header, distance_m: float, soc: Optional[float], soc_var: float, basis='ekf'):
         if self._plan_msg is None:
             return self._publish_status(self._plan_state, self._plan_message, header)
         if self._origin_m is None:
@@ -551,6 +588,7 @@ class ArrivalNode(ChainNode):
             )
         for k, v in fields.items():
             setattr(out, k, float(v) if math.isfinite(v) else 0.0)
+        out.soc_basis = basis
         self._send(out)
 
     def _hvac_now(self) -> float:
@@ -567,11 +605,13 @@ class ArrivalNode(ChainNode):
         out.plan_id = self._plan_id
         out.calibrated = self._calibration is not None
         out.confidence = float(self.params['confidence'])
-        out.soc_now = float(self._soc) if self._soc is not None else 0.0
+        soc, _, out.soc_basis = self._soc_now(stamp_to_s(header.stamp) if header else None)
+        out.soc_now = float(soc) if soc is not None else 0.0
         out.progress_m = 0.0
         self._send(out)
 
     def _send(self, out: ArrivalEstimate):
+        out.ekf_soc_now = float(self._soc) if self._soc is not None else 0.0
         self.last = out
         self._pub.publish(out)
         self.published += 1

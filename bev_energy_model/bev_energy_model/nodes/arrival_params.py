@@ -63,6 +63,23 @@ PARAMS = [
         read_only=True,
     ),
     Param(
+        'bms_soc_topic',
+        '',
+        "the car's BMS SoC (sensor_msgs/BatteryState percentage, 0..1): where a reading is held "
+        'within bms_max_age_s, the SOC on arrival starts from it (carried by the change of '
+        "soc_estimate since the reading; core.forecast, SOC basis); '' = from soc_estimate",
+        read_only=True,
+    ),
+    Param(
+        'bms_max_age_s',
+        _F.bms_max_age_s,
+        'a BMS reading older than this (input time) is none: the SOC on arrival starts from '
+        'soc_estimate',
+        's',
+        lo=0.0,
+        hi=86400.0,
+    ),
+    Param(
         'max_speed_mps',
         70.0,
         'drive samples faster than this are ignored for the distance',

@@ -407,6 +407,8 @@ def _build_replay(
     player.setdefault('wait_for_subscribers', 3 if route else 2)
     if route:
         _route_overrides(overrides, route)
+        if '/reference/bms_soc' in raw:  # a real trip: arrival SOC on the BMS's basis
+            overrides['arrival'].setdefault('bms_soc_topic', raw['/reference/bms_soc'])
     rec = overrides.setdefault('recorder', {})
     rec.setdefault('output', str(out))
     rec.setdefault('overwrite', overwrite)

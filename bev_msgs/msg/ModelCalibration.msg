@@ -38,7 +38,9 @@ float64 distance_learned_m            # distance of the windows used since the s
 float64 time_learned_s                # time of the windows used since the start [s]
 uint32 updates                        # windows used
 uint32 rejected_windows               # windows down-weighted as outliers (gate)
-uint32 changes_detected               # sudden changes detected (heater on, a trailer, ...)
+uint32 changes_detected               # sudden changes detected: a level state jumped (heater
+#                                       on, a trailer, ...) or a hill the GPS height does not
+#                                       show (core/calibration, change_hill)
 uint32 invalid_samples                # measurements present but unusable (inf, absurd power)
 float64 noise_scale                   # measurement noise / the configured level [1]
 

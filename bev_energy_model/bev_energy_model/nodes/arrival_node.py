@@ -188,7 +188,7 @@ class ArrivalNode(ChainNode):
         self._soc_var = 0.0
         self._t_pub: Optional[float] = None
         self._last_header = None
-        self._pending: deque = deque()  # (stamp, header, soc, var, basis) awaiting the distance
+        self._pending: deque = deque()  # (stamp, header, soc, var, src) awaiting the distance
         self.diag = NodeDiagnostics(
             self,
             self.params,
@@ -319,7 +319,7 @@ class ArrivalNode(ChainNode):
         self._flush()
         if self._soc is None and self._due(t):  # no SOC yet: the status, once per period
             self._t_pub = t
-            self._emit(msg.header, self.distance_m, None, 0.0)
+            self._emit(msg.header, self.distance_m, None, 0.0, ('ekf', None))
 
     def _gap_restart(self, t: float, gap: float):
         """A forward stamp jump beyond max_gap_s: the integral restarts at t (the gap adds no
@@ -362,15 +362,15 @@ class ArrivalNode(ChainNode):
             self._flush()
 
     def _soc_now(self, t: Optional[float]):
-        """(SOC, variance, basis) the estimate starts from at input time ``t`` (module doc,
-        SOC basis); (None, 0, 'ekf') before the first soc_estimate."""
-        b = self._bms
-        if self._soc is None:
-            return None, 0.0, 'ekf'
+        """(SOC, variance, (basis, the EKF's SOC)) the estimate starts from at input time ``t``
+        (module doc, SOC basis); (None, 0, ('ekf', None)) before the first soc_estimate."""
+        b, e = self._bms, self._soc
+        if e is None:
+            return None, 0.0, ('ekf', None)
         if b is not None and t is not None and abs(t - b[0]) <= self.params['bms_max_age_s']:
-            carried = b[1] + (self._soc - b[2] if b[2] is not None else 0.0)
-            return carried, self.config.forecast.bms_soc_std**2, 'bms'
-        return self._soc, self._soc_var, 'ekf'
+            carried = b[1] + (e - b[2] if b[2] is not None else 0.0)
+            return carried, self.config.forecast.bms_soc_std**2, ('bms', e)
+        return e, self._soc_var, ('ekf', e)
 
     def _on_bms(self, msg: BatteryState):
         self.bms_received += 1
@@ -400,8 +400,8 @@ class ArrivalNode(ChainNode):
         """The end of the input: the estimates still waiting for a later drive sample are made
         with the last distance driven (nothing more is coming)."""
         while self._pending:
-            _, header, soc, var, basis = self._pending.popleft()
-            self._emit(header, self.distance_m, soc, var, basis)
+            _, header, soc, var, src = self._pending.popleft()
+            self._emit(header, self.distance_m, soc, var, src)
 
     def summary_items(self):
         """The last estimate for the run's summary (``arrival``)."""
@@ -539,14 +539,14 @@ class ArrivalNode(ChainNode):
 
     def _flush(self):
         while self._pending:
-            t, header, soc, var, basis = self._pending[0]
+            t, header, soc, var, src = self._pending[0]
             d = self._distance_for(t)
             if d is None:
                 return
             self._pending.popleft()
-            self._emit(header, d, soc, var, basis)
+            self._emit(header, d, soc, var, src)
 
-    def _emit(self, header, distance_m: float, soc: Optional[float], soc_var: float, basis='ekf'):
+    def _emit(self, header, distance_m: float, soc: Optional[float], soc_var: float, src):
         if self._plan_msg is None:
             return self._publish_status(self._plan_state, self._plan_message, header)
         if self._origin_m is None:
@@ -588,8 +588,7 @@ class ArrivalNode(ChainNode):
             )
         for k, v in fields.items():
             setattr(out, k, float(v) if math.isfinite(v) else 0.0)
-        out.soc_basis = basis
-        self._send(out)
+        self._send(out, src)
 
     def _hvac_now(self) -> float:
         if self._aux_now is None:
@@ -605,13 +604,15 @@ class ArrivalNode(ChainNode):
         out.plan_id = self._plan_id
         out.calibrated = self._calibration is not None
         out.confidence = float(self.params['confidence'])
-        soc, _, out.soc_basis = self._soc_now(stamp_to_s(header.stamp) if header else None)
+        soc, _, src = self._soc_now(stamp_to_s(header.stamp) if header else None)
         out.soc_now = float(soc) if soc is not None else 0.0
         out.progress_m = 0.0
-        self._send(out)
+        self._send(out, src)
 
-    def _send(self, out: ArrivalEstimate):
-        out.ekf_soc_now = float(self._soc) if self._soc is not None else 0.0
+    def _send(self, out: ArrivalEstimate, src):
+        """Publish ``out`` with its SOC's source ``src`` = (basis, the EKF's SOC or None)."""
+        out.soc_basis = src[0]
+        out.ekf_soc_now = float(src[1]) if src[1] is not None else 0.0
         self.last = out
         self._pub.publish(out)
         self.published += 1

@@ -368,6 +368,41 @@ def check_targets(st) -> None:
             )
 
 
+def bms_vs_coulomb_pt(tr: TripData, capacity_ah: float) -> float:
+    """Largest |BMS SoC - coulomb count of the measured current from the BMS's first reading|
+    over the drive [points]: how well the BMS's SoC is the basis core.forecast carries by a
+    coulomb count (its bms_soc_std)."""
+    s = np.asarray(tr.bms_soc, dtype=float)
+    ok = np.flatnonzero(np.isfinite(s))
+    if ok.size < 2:
+        return float('nan')
+    i = np.nan_to_num(np.asarray(tr.pack_current_a, dtype=float))
+    t = np.asarray(tr.time_s, dtype=float)
+    q = np.concatenate([[0.0], np.cumsum(0.5 * (i[1:] + i[:-1]) * np.diff(t))])
+    j = ok[0]
+    cc = s[j] - (q[ok] - q[j]) / (3600.0 * capacity_ah)
+    return float(100.0 * np.max(np.abs(s[ok] - cc)))
+
+
+def print_bms_basis(trips: Dict[str, TripData]) -> None:
+    """The BMS SoC against a coulomb count from its first reading, per group (module doc)."""
+    cap = vehicle().capacity_ah
+    for g in ('fit', 'held'):
+        d = [
+            bms_vs_coulomb_pt(tr, cap)
+            for n, tr in trips.items()
+            if group(n) == g and tr.distance_m[-1] / 1000.0 >= MIN_KM
+        ]
+        d = [x for x in d if math.isfinite(x)]
+        if d:
+            print(
+                f'  {g:<4} BMS SoC vs a coulomb count of the measured current from its first '
+                f'reading ({cap:.1f} Ah): largest |difference| over a drive median '
+                f'{np.median(d):.2f} / worst {np.max(d):.2f} pt ({len(d)} trips)'
+            )
+    print()
+
+
 def part_real(data: Path) -> Dict:
     print(f'== energy forecast on the TUM trips (>= {MIN_KM} km)   [{CMD.format("real")}]')
     print(
@@ -378,6 +413,7 @@ def part_real(data: Path) -> Dict:
     trips = load_trips(data)
     rows = evaluate_real(trips)
     st = print_real(rows)
+    print_bms_basis(trips)
     print_why(rows, 0.4)
     check_targets(st)
     print(f'  ({time.perf_counter() - t0:.1f} s)')

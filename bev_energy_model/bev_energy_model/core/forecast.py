@@ -136,8 +136,8 @@ class ForecastConfig:
     soc_basis: str = 'auto'
     # 1 sigma of the BMS SoC as the basis [1]: its resolution (0.01-0.05 points in the TUM logs)
     # and its drift from a coulomb count of the measured current over a drive (the largest
-    # over a drive: 0.08 median / 0.11 worst point on the fit trips; held-out TripB02 4.4,
-    # its first ~200 s - validate_tum.py's note; validate_forecast.py --part real prints it)
+    # over a drive: 0.08 median / 0.11 worst point on the fit trips; held-out TripB02 4.4 -
+    # its first ~200 s, validate_tum.py's note - and A06 1.9; validate_forecast.py --part real)
     bms_soc_std: float = 0.002
     bms_max_age_s: float = 600.0  # a BMS reading older than this at the checkpoint is none [s]
 

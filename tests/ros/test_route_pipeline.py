@@ -146,6 +146,7 @@ def test_run_route_records_plan_and_estimates(run_bag, tmp_path):
     a = _report_agrees(bag, tmp_path / 'rep', b['arrival_estimate'][-1])
     assert a['reference']['kind'] == 'truth'
     assert a['reference']['soc_end'] == pytest.approx(truth)
+    assert a['soc_basis'] == 'ekf' and a['bms_basis_fraction'] == 0.0  # a simulated pack
 
 
 def test_run_route_cli_errors(tmp_path, capsys):
@@ -237,5 +238,9 @@ def test_replay_route_uses_model_node_calibration(trip_replay, tmp_path):
     # the report: its arrival section is the bag's last estimate, against the BMS at the end
     a = _report_agrees(out, tmp_path / 'rep', b['arrival_estimate'][-1])
     assert a['reference']['kind'] == 'bms'
+    # ... which started from the BMS's SoC, the EKF's beside it (summary.json and summary.md)
+    assert a['soc_basis'] == 'bms' and a['bms_basis_fraction'] > 0.95
+    assert a['last_ekf_soc_now'] == pytest.approx(last.ekf_soc_now)
+    assert "(the BMS's SoC; EKF " in (tmp_path / 'rep' / 'summary.md').read_text()
     bms = [m.percentage for m in b['reference/bms_soc'] if math.isfinite(m.percentage)]
     assert a['reference']['soc_end'] == pytest.approx(bms[-1] / (100.0 if bms[-1] > 1.5 else 1))

@@ -29,6 +29,9 @@ class ReportError(Exception):
 
 
 # topic (no leading slash) -> (message type, fields taken from each message)
+#: fields of ArrivalEstimate a bag may lack (written before them): NaN there; soc_basis_bms is
+#: soc_basis == 'bms' as 1/0 (the SOC the estimate started from: the BMS's or the EKF's)
+ARRIVAL_OPTIONAL = ('ekf_soc_now', 'soc_basis_bms')
 TOPICS: Dict[str, Tuple[str, Tuple[str, ...]]] = {
     'drive_sample': (
         'bev_msgs/msg/DriveSample',
@@ -139,7 +142,14 @@ TOPICS: Dict[str, Tuple[str, Tuple[str, ...]]] = {
     'arrival_estimate': (
         'bev_msgs/msg/ArrivalEstimate',
         # what a summary states (core.arrival_types), and what the report's figure draws too
-        ('status', 'calibrated', *ARRIVAL_SUMMARY_FIELDS, 'soc_at_arrival_std', 'confidence'),
+        (
+            'status',
+            'calibrated',
+            *ARRIVAL_SUMMARY_FIELDS,
+            'soc_at_arrival_std',
+            'confidence',
+            *ARRIVAL_OPTIONAL,
+        ),
     ),
     # the preset's battery beside the calibrated chain (model_node, calibration apply)
     'model/open_loop/battery_state': (
@@ -196,8 +206,21 @@ def rows_to_arrays(topic: str, rows: Sequence[Tuple]) -> Dict[str, np.ndarray]:
     return out
 
 
+def _arrival_value(m, f: str) -> float:
+    """A field of an ArrivalEstimate; the optional ones (:data:`ARRIVAL_OPTIONAL`) are NaN in
+    a bag written before they existed; ``soc_basis_bms`` is 1 where ``soc_basis`` is 'bms'."""
+    if f == 'soc_basis_bms':
+        b = getattr(m, 'soc_basis', None)
+        return math.nan if b is None else float(b == 'bms')
+    return float(getattr(m, f, math.nan)) if f in ARRIVAL_OPTIONAL else float(getattr(m, f))
+
+
 def _row_getter(topic: str) -> Callable[[Any, int], Tuple]:
     fields = TOPICS[topic][1]
+    if topic == 'arrival_estimate':
+        return lambda m, log_ns: (
+            (stamp_s(m.header.stamp),) + tuple(_arrival_value(m, f) for f in fields)
+        )
     get = (
         attrgetter(*fields) if len(fields) > 1 else (lambda m, _g=attrgetter(fields[0]): (_g(m),))
     )

@@ -8,8 +8,18 @@ from typing import Any, Dict, List
 
 from bev_energy_model.report.summary import BREAKDOWN, CALIBRATION_VALUES
 
-
 # -- Markdown ------------------------------------------------------------------------------
+
+
+def _soc_basis_note(arr) -> str:
+    """' (the BMS's SoC; EKF x)' where the arrival estimate started from the BMS's SoC."""
+    if arr.get('soc_basis') == 'bms':
+        return f" (the BMS's SoC; EKF {_fmt(arr.get('last_ekf_soc_now'), '{:.4f}')})"
+    if arr.get('soc_basis') == 'ekf':
+        return " (the EKF's)"
+    return ''
+
+
 def _fmt(v, fmt='{:.2f}', unit=''):
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return '-'
@@ -182,7 +192,7 @@ def to_markdown(s: Dict[str, Any]) -> str:
             f'| energy to go [lower, upper] | {_fmt(a["energy_to_go_wh"], "{:.1f}")} '
             f'[{_fmt(a["energy_to_go_lower_wh"], "{:.1f}")}, '
             f'{_fmt(a["energy_to_go_upper_wh"], "{:.1f}")}] Wh |',
-            f'| SOC now | {_fmt(a["soc_now"], "{:.4f}")} |',
+            f'| SOC now | {_fmt(a["soc_now"], "{:.4f}")}{_soc_basis_note(arr)} |',
             f'| SOC on arrival [lower, upper] | {_fmt(a["soc_at_arrival"], "{:.4f}")} '
             f'[{_fmt(a["soc_at_arrival_lower"], "{:.4f}")}, '
             f'{_fmt(a["soc_at_arrival_upper"], "{:.4f}")}] |',

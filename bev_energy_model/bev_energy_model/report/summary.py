@@ -213,6 +213,12 @@ def arrival_summary(ae: Dict[str, np.ndarray], data: BagData) -> Dict[str, Any]:
         'last_status': ARRIVAL_STATUS.get(int(st[-1]), str(int(st[-1]))),
         'last': last,
     }
+    # the SOC the estimates started from (arrival_node, SOC basis): the BMS's or the EKF's
+    basis = ae.get('soc_basis_bms')
+    if basis is not None and np.isfinite(basis[-1]):
+        out['soc_basis'] = 'bms' if basis[-1] > 0.5 else 'ekf'
+        out['bms_basis_fraction'] = float(np.mean(basis[np.isfinite(basis)] > 0.5))
+        out['last_ekf_soc_now'] = _f(ae['ekf_soc_now'][-1])
     kind, ref = data.reference
     ok = (st == 0) | (st == 3)
     if ref is not None and ok.any():

@@ -498,3 +498,21 @@ def test_range_truth_unknown_is_said(sim_bag):
     s = summarize(data)
     assert s['range']['truth_known'] is False and 'error' not in s['range']
     assert 'did not reach' in s['range']['truth_reason'] and '0.100' in s['range']['truth_reason']
+
+
+def test_arrival_fields_a_bag_written_before_them_lacks():
+    """The report reads an ArrivalEstimate of a bag written before ``soc_basis`` and
+    ``ekf_soc_now`` existed (its own schema): NaN there, not an AttributeError."""
+    from types import SimpleNamespace
+
+    from bev_energy_model.report.extract import _arrival_value
+
+    old = SimpleNamespace(soc_now=0.5)
+    assert math.isnan(_arrival_value(old, 'ekf_soc_now'))
+    assert math.isnan(_arrival_value(old, 'soc_basis_bms'))
+    assert _arrival_value(old, 'soc_now') == 0.5
+    new = SimpleNamespace(soc_now=0.5, soc_basis='bms', ekf_soc_now=0.53)
+    assert (
+        _arrival_value(new, 'soc_basis_bms') == 1.0 and _arrival_value(new, 'ekf_soc_now') == 0.53
+    )
+    assert _arrival_value(SimpleNamespace(soc_basis='ekf'), 'soc_basis_bms') == 0.0

@@ -425,7 +425,7 @@ def main(args) -> int:
         return _err(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except OSError as exc:
         return _err(f'{exc.filename or args.trip}: {exc.strerror or exc}')
-    cfg = ForecastConfig(soc_basis=getattr(args, 'soc_basis', 'auto'))
+    cfg = ForecastConfig(soc_basis=args.soc_basis)
     if args.base_load_w is not None:
         cfg = replace(cfg, base_load_w=float(args.base_load_w))
     try:

@@ -396,6 +396,10 @@ class ArrivalNode(ChainNode):
             return False
         return all(s.get_publisher_count() >= 1 for s in self._inputs)
 
+    def release_pending(self) -> None:
+        """The end of a process (nodes.process.run_node): as :meth:`flush_final`."""
+        self.flush_final()
+
     def flush_final(self) -> None:
         """The end of the input: the estimates still waiting for a later drive sample are made
         with the last distance driven (nothing more is coming)."""

@@ -469,6 +469,11 @@ class EkfNode(ChainNode):
         """Range updates waiting for their distance or their calibration."""
         return self.stage.range_pending
 
+    def release_pending(self) -> None:
+        """The end of a process (nodes.process.run_node, after the queued input): the range
+        updates still waiting for a calibration or a distance are published with what arrived."""
+        self.flush_ranges_final()
+
     def flush_ranges_final(self) -> None:
         """Publish the waiting range updates with what has arrived (the in-process pipeline at
         its end, when every calibration the model published has been received)."""

@@ -358,7 +358,8 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
     """Standard main(): init, build the node (a StartupError prints one line and exits 2), spin
     until SIGINT / SIGTERM (any number of them, see ShutdownSignals) or until the node sets
     ``exit_reason``, then finish: process the input still queued (:func:`drain_subscriptions`),
-    wait for the subscribers to acknowledge the last messages,
+    call the node's ``release_pending()`` if it has one (what waited for more input is made with
+    what arrived), wait for the subscribers to acknowledge the last messages,
     ``close()`` the node (the recorder finishes its bag), destroy it and shut the context down,
     in that order.  A requested shutdown exits 0 (or the node's ``exit_code``)."""
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -401,6 +402,17 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
                     )
                 elif taken:
                     log_info(node, f'processed the {taken} messages still queued', None)
+                # what waits for input that will not come now (the EKF's last range updates
+                # waiting for a model calibration, the arrival estimates for a later drive
+                # sample) is made with what has arrived - before the acknowledgement wait, so a
+                # recorder still running gets it (the in-process pipeline does the same at its
+                # end; without it a launch lost the last range estimates of a drive)
+                release = getattr(node, 'release_pending', None)
+                if release is not None:
+                    try:
+                        release()
+                    except Exception as exc:  # noqa: BLE001 - the bag must still be finished
+                        log_error(node, f'at the end, release_pending failed: {exc!r}')
             if not flush_publishers(node):
                 log_warn(
                     node,

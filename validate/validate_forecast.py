@@ -3,10 +3,11 @@
 (core/forecast.py, ``bev forecast``).
 
     PYTHONPATH=bev_energy_model python validate/validate_forecast.py \\
-        [--part real|sim|oracle|design|hvac|noise|prior|variants|persistence|all] [--data DIR]
+        [--part real|sim|oracle|design|hvac|charging|noise|prior|variants|persistence|all]
+        [--data DIR]
 
-(all = sim, real, oracle, design, hvac: what ``make validate`` runs; the others are slow or
-separate)
+(all = sim, real, oracle, design, hvac, charging: what ``make validate`` runs; the others are
+slow or separate)
 
 real:   every shared TUM trip of >= 5 km: at the 20/40/60 % checkpoints the calibrated forecast,
         open loop (``--no-calibration``) and history only (Wh/km so far x remaining km) against
@@ -44,6 +45,13 @@ variants: the second pass at the forecast (issue 13): the calibrated forecast wi
         only, no mass state, one road-load factor, no start-up transients) and the calibrated
         and open-loop forecasts blended by their variances, on the fit trips (where the choice
         is made) and then the held-out ones; slow (~10 min).
+charging: a charging stop inside a log (the CAN bridge running through it): each trip with a
+        10-minute 40 A charge (~15 kW) inserted at its last standstill between 5 and 58 % of
+        the distance (core.trip_data.TripData.with_charging_stop: no trip here has one; two of
+        the data set's others do).  The 60 % forecast, after the stop, against the same trip's
+        without it (the road ahead is the same: they should agree), and with the charging rule
+        off (CalibrationConfig.charging_power_w = 0: the charger taken for an unlogged draw);
+        and the end SOC's shift against the charge the stop put in (~15 s).
 persistence: does what the calibration learned by a checkpoint hold for the rest of the drive?
         Per trip and checkpoint the calibration's correction D = (calibrated - open loop) /
         measured and the correction the rest needed Y = (measured - open loop) / measured;
@@ -1366,56 +1374,99 @@ def part_persistence(data: Path) -> None:
     print()
 
 
+CHARGING_STOP = (600.0, 40.0)  # duration [s], current into the pack [A] (~15 kW, ~11 points)
+
+
+def part_charging(data: Path) -> Dict[str, float]:
+    """See the module doc (charging)."""
+    print(f'== a charging stop inside the log   [{CMD.format("charging")}]')
+    dur, amps = CHARGING_STOP
+    print(
+        f'   {dur / 60:.0f} min at {amps:.0f} A inserted at the last standstill between 5 and '
+        '58 % of the distance; 60 % checkpoint (after the stop): with the stop / without it, '
+        'and with the charging rule off'
+    )
+    t0 = time.perf_counter()
+    veh = vehicle()
+    cfg = ForecastConfig()
+    off = replace(cfg, calibration=replace(cfg.calibration, charging_power_w=0.0))
+    print(
+        f'{"trip":<8} {"km":>5} {"Wh without":>10} {"with %":>7} {"rule off %":>10} '
+        f'{"aux W":>6} {"aux off W":>9} {"SOC shift pt":>12} {"charge pt":>9}'
+    )
+    dev, dev_off = [], []
+    for name, tr in model_trips(data).items():
+        d = tr.distance_m
+        if d[-1] / 1000.0 < MIN_KM or name in EXCLUDED:
+            continue
+        stops = np.flatnonzero((d >= 0.05 * d[-1]) & (d <= 0.58 * d[-1]) & (tr.speed_mps == 0.0))
+        if not stops.size:
+            print(f'{name:<8} {d[-1] / 1000:5.1f}  no standstill between 5 and 58 %')
+            continue
+        k = int(stops[-1])
+        ch = tr.with_charging_stop(k, dur, amps, veh.capacity_ah)
+        a = forecast_trip(veh, tr, [0.6], config=cfg).checkpoints[0]
+        b = forecast_trip(veh, ch, [0.6], config=cfg).checkpoints[0]
+        c = forecast_trip(veh, ch, [0.6], config=off).checkpoints[0]
+        e_b = 100.0 * (b.predicted_energy_wh / a.predicted_energy_wh - 1.0)
+        e_c = 100.0 * (c.predicted_energy_wh / a.predicted_energy_wh - 1.0)
+        dev.append(abs(e_b))
+        dev_off.append(abs(e_c))
+        charge = 100.0 * amps * dur / 3600.0 / veh.capacity_ah
+        print(
+            f'{name:<8} {d[-1] / 1000:5.1f} {a.predicted_energy_wh:10.0f} {e_b:+7.2f} '
+            f'{e_c:+10.1f} {b.calibration["values"]["aux_w"]:6.0f} '
+            f'{c.calibration["values"]["aux_w"]:9.0f} '
+            f'{100.0 * (b.predicted_end_soc - a.predicted_end_soc):12.2f} {charge:9.2f}'
+        )
+    res = {}
+    if dev:
+        res = dict(
+            n=len(dev),
+            median_pct=float(np.median(dev)),
+            worst_pct=float(np.max(dev)),
+            off_median_pct=float(np.median(dev_off)),
+            off_worst_pct=float(np.max(dev_off)),
+        )
+        print(
+            f'  n={res["n"]}: |with - without| median/worst {res["median_pct"]:.2f}/'
+            f'{res["worst_pct"]:.2f} % of the energy ahead; rule off {res["off_median_pct"]:.1f}/'
+            f'{res["off_worst_pct"]:.1f} %'
+        )
+    print(f'  ({time.perf_counter() - t0:.1f} s)')
+    print()
+    return res
+
+
 # ------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
+    # every part but sim reads the TUM data
+    parts_of = {
+        'real': part_real,
+        'sim': lambda data: part_sim(),
+        'design': part_design,
+        'hvac': part_hvac,
+        'noise': part_noise,
+        'prior': part_prior,
+        'variants': part_variants,
+        'persistence': part_persistence,
+        'oracle': part_oracle,
+        'charging': part_charging,
+    }
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        '--part',
-        default='all',
-        choices=(
-            'real',
-            'sim',
-            'design',
-            'hvac',
-            'noise',
-            'prior',
-            'variants',
-            'persistence',
-            'oracle',
-            'all',
-        ),
-    )
+    ap.add_argument('--part', default='all', choices=tuple(parts_of) + ('all',))
     ap.add_argument('--data', type=Path, default=DEFAULT_DATA)
     args = ap.parse_args(argv)
-    parts = ('sim', 'real', 'oracle', 'design', 'hvac') if args.part == 'all' else (args.part,)
-    if (
-        any(
-            p in ('real', 'design', 'hvac', 'noise', 'prior', 'variants', 'persistence', 'oracle')
-            for p in parts
-        )
-        and not (args.data / 'Overview.csv').is_file()
-    ):
+    parts = (
+        ('sim', 'real', 'oracle', 'design', 'hvac', 'charging')
+        if args.part == 'all'
+        else (args.part,)
+    )
+    if any(p != 'sim' for p in parts) and not (args.data / 'Overview.csv').is_file():
         print(f'validate_forecast: TUM data not found at {args.data}', file=sys.stderr)
         return 2
     for p in parts:
-        if p == 'sim':
-            part_sim()
-        elif p == 'real':
-            part_real(args.data)
-        elif p == 'design':
-            part_design(args.data)
-        elif p == 'hvac':
-            part_hvac(args.data)
-        elif p == 'noise':
-            part_noise(args.data)
-        elif p == 'prior':
-            part_prior(args.data)
-        elif p == 'variants':
-            part_variants(args.data)
-        elif p == 'persistence':
-            part_persistence(args.data)
-        elif p == 'oracle':
-            part_oracle(args.data)
+        parts_of[p](args.data)
     return 0
 
 

@@ -157,6 +157,55 @@ def test_standstill_moves_only_the_aux_and_never_the_road_load():
     assert b.time_s > a.time_s + 3500 and abs(b.distance_m - a.distance_m) < 50.0
 
 
+def _with_charging_stop(t, v, pm, at_s=1000.0, minutes=20.0, power_w=-40e3):
+    """The drive with a charging stop inserted at the first standstill after ``at_s``: the car
+    parked for ``minutes`` with a charger putting ``-power_w`` into the battery."""
+    k = int(np.flatnonzero((t >= at_s) & (v == 0.0))[0])
+    n = int(minutes * 600)
+    dt = t[1] - t[0]
+    tt = np.concatenate([t[: k + 1], t[k] + dt * np.arange(1, n + 1), t[k + 1 :] + n * dt])
+    vv = np.concatenate([v[: k + 1], np.zeros(n), v[k + 1 :]])
+    pp = np.concatenate([pm[: k + 1], np.full(n, power_w), pm[k + 1 :]])
+    return tt, vv, pp, k, n
+
+
+def test_a_charging_stop_is_not_a_load():
+    """A 40 kW charger for 20 minutes at a stop mid-drive: left out as no measurement (counted),
+    so the unlogged draw and the road load after it are those of the same drive without the
+    stop - with the rule off, the charger pins the aux at its lower bound.  Streaming ==
+    vectorized, snapshots count the samples up to them."""
+    t, v = _drive(('udds', 'udds'))
+    truth = calibrated_vehicle(VEH, 1.2, 1.0)
+    pm = _truth_power(truth, t, v, aux=VEH.aux_power_w + 400.0, noise_w=200.0, seed=2)
+    tt, vv, pp, k, n = _with_charging_stop(t, v, pm)
+    base = run_calibration(VEH, simulate(VEH, t, v, soc0=0.9), pm).final
+    ref = simulate(VEH, tt, vv, soc0=0.9)
+    run = run_calibration(VEH, ref, pp, snapshot_at=[k + n // 2])
+    f = run.final
+    assert f.charging_samples == n and f.invalid == 0
+    assert run.snapshots[k + n // 2].charging_samples == n // 2
+    assert abs(f.values['aux_w'] - base.values['aux_w']) < 30.0
+    for name in ('rolling', 'aero', 'mass'):
+        assert abs(f.values[name] - base.values[name]) < 0.01, name
+    assert abs(f.aux_offset_w() - 400.0) < 100.0
+    assert f.as_dict()['charging_samples'] == n
+    # the same samples one at a time
+    m = StreamingModel(VEH, soc0=0.9)
+    c = LoadCalibrator(VEH)
+    for i in range(tt.size):
+        c.step(m.step(tt[i], vv[i]), float(pp[i]))
+    s = c.calibration()
+    assert s.charging_samples == n and s.updates == f.updates
+    for name in f.names:
+        assert s.values[name] == pytest.approx(f.values[name], rel=1e-9, abs=1e-9)
+    # without the rule the charger is an unlogged draw of -40 kW: pinned at the bound
+    off = run_calibration(VEH, ref, pp, CalibrationConfig(charging_power_w=0.0)).final
+    assert off.charging_samples == 0
+    assert off.values['aux_w'] < base.values['aux_w'] - 500.0
+    # regen while moving is never a charger (the model's mode is not standstill)
+    assert run_calibration(VEH, simulate(VEH, t, v, soc0=0.9), pm).final.charging_samples == 0
+
+
 def test_constant_speed_cannot_separate_rolling_from_aero():
     """At one constant speed rolling, aero and the aux draw are all one constant power: the
     split stays near the priors' (strong negative correlation), their sum is right."""

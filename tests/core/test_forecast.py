@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bev_energy_model.core import load_cycle, load_vehicle, resample, simulate
-from bev_energy_model.core.calibration import calibrated_vehicle
+from bev_energy_model.core.calibration import CalibrationConfig, calibrated_vehicle
 from bev_energy_model.core.ekf import EkfConfig
 from bev_energy_model.core.forecast import (
     TUM_EKF_CONFIG,
@@ -153,6 +153,43 @@ def test_calibrated_forecast_of_a_different_car_beats_open_loop():
         # end SOC: the truth pack's SOC at the end
         assert c.soc_basis == 'ekf' and c.soc_at_checkpoint == c.ekf_soc_at_checkpoint
         assert abs(c.predicted_end_soc - tr.bms_soc[-1]) < 0.01
+
+
+def test_a_charging_stop_is_not_a_load():
+    """A 10-minute 30 A (~11 kW) charge at a stop before the 60 % checkpoint: the forecast from
+    there is that of the same drive without the stop (the same road ahead), the end SOC higher
+    by what the charge put in; with the charging rule off, the calibration takes the charger for
+    an unlogged draw of -11 kW and the forecast ahead falls apart."""
+    tr = sim_trip(names=('udds', 'udds'))
+    d = tr.distance_m
+    k = int(np.flatnonzero((d >= 0.4 * d[-1]) & (tr.speed_mps == 0.0))[0])
+    ch = tr.with_charging_stop(k, 600.0, 30.0, VEH.capacity_ah)
+    a = forecast_trip(VEH, tr, [0.6]).checkpoints[0]
+    b = forecast_trip(VEH, ch, [0.6]).checkpoints[0]
+    n = ch.time_s.size - tr.time_s.size
+    assert b.calibration['charging_samples'] == n and a.calibration['charging_samples'] == 0
+    assert b.predicted_energy_wh == pytest.approx(a.predicted_energy_wh, rel=0.02)
+    assert b.distance_m == pytest.approx(a.distance_m)
+    gain = float(ch.bms_soc[-1] - tr.bms_soc[-1])
+    assert gain == pytest.approx(30.0 * 600.0 / 3600.0 / VEH.capacity_ah, rel=0.01)
+    assert b.predicted_end_soc - a.predicted_end_soc == pytest.approx(gain, abs=0.005)
+    off = ForecastConfig(calibration=CalibrationConfig(charging_power_w=0.0))
+    c = forecast_trip(VEH, ch, [0.6], config=off).checkpoints[0]
+    assert abs(c.predicted_energy_wh / a.predicted_energy_wh - 1.0) > 0.1
+    # the history baseline leaves the charge out as well
+    kb, ka = b.index, a.index
+    assert history_forecast_wh(ch, kb) == pytest.approx(history_forecast_wh(tr, ka), rel=0.03)
+    # a charge going on while the BMS's readings stopped: the carried SoC ends at full
+    full = tr.with_charging_stop(k, 3.0 * 3600.0, 30.0, VEH.capacity_ah)
+    n = full.time_s.size - tr.time_s.size
+    bms = full.bms_soc.copy()
+    bms[k + 1 : k + n + 1] = np.nan
+    full = replace(full, bms_soc=bms)
+    assert bms_soc_at(full, k + n, VEH.capacity_ah, 1e9) == 1.0
+    fc = forecast_trip(VEH, full, [0.6], config=ForecastConfig(bms_max_age_s=1e6)).checkpoints[0]
+    assert fc.soc_basis == 'bms' and fc.soc_at_checkpoint == 1.0  # (unclipped: ~2, refused)
+    with pytest.raises(ValueError, match='standstill'):
+        tr.with_charging_stop(int(np.argmax(tr.speed_mps)), 600.0, 30.0, VEH.capacity_ah)
 
 
 def test_soc_basis_bms_reading_and_fallback():

@@ -230,6 +230,60 @@ def test_empirical_capacity_follows_the_energy_basis():
     assert o.capacity_used_ah == pytest.approx(1.05 * q, rel=0.01)
 
 
+def test_a_charging_stop_is_not_driving():
+    """Three UDDS with a 15-minute 11 kW charge (AC wallbox) at a standstill after the second:
+    the history consumption, the window, the loss moment and the capacity basis are those of the
+    drive without the stop (the charge is counted in charged_wh), while the range grows with the
+    SOC the charge put in.  Without the rule the charge is driving energy: the history turns
+    negative."""
+    sim, e = _drive(['udds'] * 3)
+    k0 = int(
+        np.flatnonzero(
+            (sim.distance_m > 2 * load_cycle('udds').distance_m) & (sim.speed_mps == 0.0)
+        )[0]
+    )
+    n, p_chg, q = 900, -11000.0, VEH.capacity_ah
+    dsoc = -p_chg / 3600.0 / (q * 355.0)  # per second, at a mean OCV of ~355 V
+
+    def run(cfg, charge):
+        est = RangeEstimator(VEH, cfg)
+        t_off, e_off, soc_off = 0.0, 0.0, 0.0
+        for k in range(len(sim)):
+            if charge and k == k0:
+                for j in range(1, n + 1):
+                    o = est.update(
+                        sim.time_s[k] + j,
+                        sim.distance_m[k],
+                        e[k] + p_chg * j / 3600.0,
+                        sim.soc[k] + dsoc * j,
+                        1e-6,
+                    )
+                t_off, e_off, soc_off = float(n), p_chg * n / 3600.0, dsoc * n
+            o = est.update(
+                sim.time_s[k] + t_off, sim.distance_m[k], e[k] + e_off, sim.soc[k] + soc_off, 1e-6
+            )
+        return est, o
+
+    cfg = RangeConfig(min_soc=0.05)
+    _, plain = run(cfg, False)
+    est, o = run(cfg, True)
+    assert o.charged_wh == pytest.approx(-p_chg * n / 3600.0, rel=1e-3)  # (+ the stop's aux)
+    assert est.charging_s == pytest.approx(n + 1.0)  # the first increment began a step before
+    for f in (
+        'history_consumption_wh_per_km',
+        'window_consumption_wh_per_km',
+        'consumption_wh_per_km',
+        'loss_moment_w',
+    ):
+        assert getattr(o, f) == pytest.approx(getattr(plain, f), rel=0.01), f
+    # the capacity basis from the SOC drop after the charge only (taken anew at its end)
+    assert o.capacity_used_ah == pytest.approx(q, rel=0.02)
+    assert o.remaining_energy_wh > plain.remaining_energy_wh + 0.9 * o.charged_wh
+    assert o.range_m > plain.range_m
+    _, off = run(RangeConfig(min_soc=0.05, charging_power_w=0.0), True)
+    assert off.charged_wh == 0.0 and off.history_consumption_wh_per_km < 0.0
+
+
 def test_bad_inputs_keep_last_output():
     est = RangeEstimator(VEH, RangeConfig(min_soc=0.05))
     o = est.update(0.0, 0.0, 0.0, 0.8, 1e-4)

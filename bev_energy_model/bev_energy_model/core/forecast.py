@@ -246,12 +246,17 @@ def measured_energy_after_wh(trip: TripData, k: int) -> float:
     return float(np.nansum(seg) / 3600.0)
 
 
-def history_forecast_wh(trip: TripData, k: int) -> float:
+def history_forecast_wh(trip: TripData, k: int, charging_power_w: float = 500.0) -> float:
     """History only: the drive's measured Wh/km so far x the remaining distance (the range
-    estimator's history consumption without its reference-cycle blend)."""
+    estimator's history consumption without its reference-cycle blend; as there, a step at a
+    standstill whose power is below ``-charging_power_w`` is a charger's and left out)."""
     d = trip.distance_m
     p = trip.battery_power_w[: k + 1]
-    e = float(np.nansum(0.5 * (p[1:] + p[:-1]) * np.diff(trip.time_s[: k + 1])) / 3600.0)
+    pe = 0.5 * (p[1:] + p[:-1])
+    v = trip.speed_mps[: k + 1]
+    if charging_power_w > 0.0:
+        pe = np.where((np.maximum(v[1:], v[:-1]) < 0.3) & (pe < -charging_power_w), 0.0, pe)
+    e = float(np.nansum(pe * np.diff(trip.time_s[: k + 1])) / 3600.0)
     if d[k] <= 0.0:
         return float('nan')
     return e / d[k] * (d[-1] - d[k])
@@ -300,8 +305,9 @@ class StartSoc:
 def bms_soc_at(trip: TripData, k: int, capacity_ah: float, max_age_s: float) -> Optional[float]:
     """The BMS's reported SoC at sample ``k`` [1]: its last valid reading (finite, in [0, 1]) at
     or before ``k``, carried to ``k`` by a coulomb count of the measured current since it (a
-    missing current counts 0 A); None when there is no reading within ``max_age_s`` before
-    ``k``.  Reads nothing after ``k``."""
+    missing current counts 0 A), within [0, 1] (a count past full or empty - a charge going on
+    while the readings stopped - ends there, as the pack does); None when there is no reading
+    within ``max_age_s`` before ``k``.  Reads nothing after ``k``."""
     soc = np.asarray(trip.bms_soc[: k + 1], dtype=float)
     ok = np.flatnonzero(np.isfinite(soc) & (soc >= 0.0) & (soc <= 1.0))
     if not ok.size:
@@ -314,7 +320,7 @@ def bms_soc_at(trip: TripData, k: int, capacity_ah: float, max_age_s: float) -> 
         return float(soc[j])
     i = np.nan_to_num(np.asarray(trip.pack_current_a[j : k + 1], dtype=float))
     q_as = float(np.sum(0.5 * (i[1:] + i[:-1]) * np.diff(t[j : k + 1])))
-    return float(soc[j]) - q_as / (3600.0 * capacity_ah)
+    return min(1.0, max(0.0, float(soc[j]) - q_as / (3600.0 * capacity_ah)))
 
 
 def start_soc(

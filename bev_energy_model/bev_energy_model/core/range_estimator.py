@@ -32,6 +32,12 @@ leaves out driving at SOC above ``vehicle.soc_max`` (regen limited there, not re
 detected change of driving (the history alone: the model's reference is no prior then) or, with
 ``blend='distance'``, once the window is full, BLENDED otherwise.
 
+Charging: a car at a standstill only discharges (its aux draw), so a battery energy increment at a
+standstill whose mean power is below ``-RangeConfig.charging_power_w`` is a charger's (AC or DC,
+the CAN bridge running through a charging stop).  It is not driving: the consumption history and
+the loss moment leave it out (``RangeOutput.charged_wh`` counts it), and the empirical capacity
+takes its SOC reference anew after it; the SOC and so the remaining energy follow the charge.
+
 Bounds (``confidence``, e.g. 0.9, with ``k = Phi^-1((1 + confidence) / 2)``):
 
 * energy: SOC +- k * sigma_soc (and the capacity's sigma when given), i.e.
@@ -151,6 +157,9 @@ class RangeConfig:
     #                                        measured energy / modelled energy over the SOC drop
     capacity_prior_rel_std: float = 0.03  # 1-sigma of the given capacity in that basis [1]
     capacity_ref_soc_std: float = 0.002  # SOC reference taken once sqrt(soc_var) is below [1]
+    # --- external charging (see "Charging" in the module doc) ---------------------------------
+    charging_power_w: float = 500.0  # at a standstill, terminal power below -this = a charger
+    #                                        (a parked car only discharges: aux draw); 0 = off
 
     def __post_init__(self):
         if not 0.0 < self.confidence < 1.0:
@@ -174,6 +183,8 @@ class RangeConfig:
             raise ValueError('RangeConfig: model_rel_std, history_rel_std >= 0, ref_rel_std > 0')
         if not self.history_length_m > 0:
             raise ValueError('RangeConfig.history_length_m must be > 0')
+        if not self.charging_power_w >= 0:
+            raise ValueError('RangeConfig.charging_power_w must be >= 0')
 
 
 @dataclass
@@ -203,6 +214,7 @@ class RangeOutput:
     capacity_used_ah: float = 0.0  # capacity in the energy's basis (see _capacity)
     loss_moment_w: float = 0.0  # sum P^2 dt / sum P dt of the history
     change_count: int = 0  # detected changes of driving (history restarts)
+    charged_wh: float = 0.0  # energy put in by a charger at a standstill (kept out) [Wh]
     model_consumption_wh_per_km: float = 0.0  # the model's consumption blended with the history
     model_consumption_std_wh_per_km: float = 0.0  # its 1 sigma (calibration + model_rel_std)
 
@@ -261,6 +273,10 @@ class RangeEstimator:
         self._m_p1 = 0.0  # forgotten sum of P dt [W s]
         # empirical capacity: SOC/energy reference
         self._ref: Optional[Tuple[float, float, float]] = None  # (soc, soc_var, energy_wh)
+        # external charging: the energy a charger put in (<= 0), kept out of the history
+        self.charged_wh = 0.0
+        self.charging_s = 0.0
+        self._chg_prev: Optional[Tuple[float, float, float]] = None  # (time, distance, energy)
 
     # ------------------------------------------------------------------------------------
     def _basis(self, soc: float, r0_scale: float, moment_w: float) -> float:
@@ -294,6 +310,23 @@ class RangeEstimator:
     def _forget(self, dd: float) -> float:
         L = self.cfg.forgetting_m
         return math.exp(-dd / L) if L > 0 else 1.0
+
+    def _driving_energy(self, t: float, d: float, e: float) -> float:
+        """The cumulative battery energy without what a charger put in (see "Charging" in the
+        module doc): an increment at a standstill (under 0.3 m/s on average) whose mean power is
+        below ``-charging_power_w`` is a charger's; it is kept out, and the capacity's SOC
+        reference is taken anew after it (the SOC rose without driving energy)."""
+        prev = self._chg_prev
+        self._chg_prev = (t, d, e)
+        thr = self.cfg.charging_power_w
+        if prev is not None and thr > 0.0:
+            t0, d0, e0 = prev
+            dt = t - t0
+            if dt > 0.0 and 0.0 <= d - d0 < 0.3 * dt and (e - e0) * 3600.0 / dt < -thr:
+                self.charged_wh += e - e0
+                self.charging_s += dt
+                self._ref = None
+        return e - self.charged_wh
 
     def _history(self, d: float, e: float, use: bool, t: float) -> None:
         """Store the consumption history in segments of >= sample_m.  ``use=False`` (SOC in the
@@ -545,7 +578,7 @@ class RangeEstimator:
             else float(r0_scale)
         )
         d = float(distance_m)
-        en = float(battery_energy_wh)
+        en = self._driving_energy(float(time_s), d, float(battery_energy_wh))
         use = not (cfg.exclude_regen_limited and soc > self.vehicle.soc_max)
         self._history(d, en, use, float(time_s))
         self._detect_change(d)
@@ -641,6 +674,7 @@ class RangeEstimator:
             capacity_used_ah=q,
             loss_moment_w=m,
             change_count=self.change_count,
+            charged_wh=-self.charged_wh,
         )
         self._last = out
         return out

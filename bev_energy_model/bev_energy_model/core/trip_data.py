@@ -85,6 +85,49 @@ class TripData:
                 kw[name] = a[ok]
         return TripData(**kw), dropped
 
+    def with_charging_stop(
+        self,
+        index: int,
+        duration_s: float,
+        current_a: float,
+        capacity_ah: float,
+        resistance_ohm: float = 0.1,
+    ) -> TripData:
+        """A what-if for tests and validation: a copy of the drive with a charging stop after
+        sample ``index`` (a standstill): ``duration_s`` parked at that sample's rate, ``current_a``
+        going into the pack (the pack current is ``-current_a``: + = discharging), the terminal
+        voltage that sample's plus ``current_a x resistance_ohm``, the BMS's SoC rising by the
+        coulomb count (``capacity_ah``); logged aux, HVAC and temperatures held.  The samples
+        after the stop are the drive's own, later by the stop and with the SoC higher by its
+        charge."""
+        k = int(index)
+        if not (0 <= k < len(self) - 1 and self.speed_mps[k] == 0.0):
+            raise ValueError('with_charging_stop: index must be a standstill, not the last sample')
+        if not (duration_s > 0 and capacity_ah > 0 and math.isfinite(current_a)):
+            raise ValueError('with_charging_stop: duration_s, capacity_ah > 0, finite current_a')
+        dt = float(self.time_s[k + 1] - self.time_s[k])
+        n = max(1, int(round(duration_s / dt)))
+        j = np.arange(1, n + 1)
+        dsoc = current_a * dt * j / 3600.0 / capacity_ah
+        stop = {
+            'time_s': self.time_s[k] + dt * j,
+            'speed_mps': np.zeros(n),
+            'grade_rad': np.zeros(n),
+            'pack_voltage_v': np.full(n, self.pack_voltage_v[k] + current_a * resistance_ohm),
+            'pack_current_a': np.full(n, -float(current_a)),
+            'bms_soc': self.bms_soc[k] + dsoc,
+        }
+        shift = {'time_s': n * dt, 'bms_soc': float(dsoc[-1])}
+        kw = {}
+        for f in fields(self):
+            a = getattr(self, f.name)
+            if not isinstance(a, np.ndarray):
+                kw[f.name] = a
+                continue
+            mid = stop.get(f.name, np.full(n, a[k]))
+            kw[f.name] = np.concatenate([a[: k + 1], mid, a[k + 1 :] + shift.get(f.name, 0.0)])
+        return TripData(**kw)
+
     @property
     def battery_power_w(self) -> np.ndarray:
         """Measured terminal power V*I [W], + = discharging (NaN where not measured)."""

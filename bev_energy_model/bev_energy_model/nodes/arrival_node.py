@@ -369,6 +369,7 @@ class ArrivalNode(ChainNode):
             return None, 0.0, ('ekf', None)
         if b is not None and t is not None and abs(t - b[0]) <= self.params['bms_max_age_s']:
             carried = b[1] + (e - b[2] if b[2] is not None else 0.0)
+            carried = min(1.0, max(0.0, carried))  # (a count past full or empty ends there)
             return carried, self.config.forecast.bms_soc_std**2, ('bms', e)
         return e, self._soc_var, ('ekf', e)
 

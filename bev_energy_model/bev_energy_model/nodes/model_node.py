@@ -331,6 +331,7 @@ class ModelNode(ChainNode):
                     'measurement_out_of_order': c.out_of_order,
                     'measurement_late': c.late,
                     'calibration_behind': c.behind,
+                    'charging_samples': c.estimator.charging,
                 }
             )
             if c.current is not None:

@@ -67,6 +67,12 @@ Each state starts at its prior (the preset: factor 1, 0 W) with a prior std and 
 a physical range after each update, so constant speed (which cannot separate rolling from aero)
 leaves the split at the prior's and standstill only moves the aux.
 
+External charging (a charging stop inside a log, the CAN bridge running through it): a car at a
+standstill only discharges, so a measured terminal power below ``-charging_power_w`` there is a
+charger, not a load: the sample counts as no measurement (``Calibration.charging_samples``).
+Taken as an unlogged draw, a 20-minute 40 kW charge pinned ``aux_w`` at ``aux_min_w`` and moved
+the rolling factor by 0.1 (``tests/core/test_calibration.py``).
+
 Noise and robustness: the window's measurement variance is ``s * (power_noise_w2s * T +
 power_rel_w2s * int P_model^2 dt)``, where the scale ``s`` is estimated from the innovations
 (clipped variance matching over ``adapt_windows`` windows, bounded): it settles at ~0.5-1 on the

@@ -91,6 +91,12 @@ class CalibrationConfig:
     step_mean_measurement: bool = False
     # --- input sanity ------------------------------------------------------------------------
     max_abs_power_w: float = 400000.0  # |V*I| above this is a bad sample (skipped, counted)
+    # external charging: at a standstill (the model's mode 0) the battery can only discharge
+    # (aux draw; a current-sensor bias of 0.5 A is ~200 W), so a measured terminal power below
+    # -this is a charger (AC ~2-11 kW, DC up to ~50 kW on the i3): not a load, left out of the
+    # calibration like a missing measurement and counted (``Calibration.charging_samples``);
+    # without it a charging stop pins the unlogged draw at aux_min_w.  0 = off
+    charging_power_w: float = 500.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -127,6 +133,7 @@ class CalibrationConfig:
             'adapt_windows',
             'change_threshold',
             'change_inflation',
+            'charging_power_w',
         )
         for name in nonneg:
             if not getattr(self, name) >= 0:

@@ -96,6 +96,7 @@ class LoadCalibrator:
         self.rejected = 0
         self.changes = 0
         self.invalid = 0
+        self.charging = 0
         self.noise_scale = 1.0
         self.nis = 0.0
         self.last_innovation_j = 0.0
@@ -132,6 +133,14 @@ class LoadCalibrator:
         ok = p is not None and math.isfinite(p) and abs(p) <= self.cfg.max_abs_power_w
         if not ok and p is not None and not math.isnan(p):
             self.invalid += 1  # present but unusable (inf, absurd); None/NaN = no measurement
+        if (
+            ok
+            and self.cfg.charging_power_w > 0.0
+            and row.mode == 0
+            and p < -self.cfg.charging_power_w
+        ):
+            ok = False  # a charger at a standstill: not a load (CalibrationConfig)
+            self.charging += 1
         prev = self._pprev
         self._pprev = float(p) if ok else None
         if self.cfg.step_mean_measurement:
@@ -398,6 +407,7 @@ class LoadCalibrator:
             changes=self.changes,
             invalid=self.invalid,
             noise_scale=self.noise_scale,
+            charging_samples=self.charging,
         )
 
 
@@ -439,6 +449,11 @@ def run_calibration(
     dt = np.asarray(sim.dt_s, dtype=float)
     vm = np.asarray(sim.wheel_speed_radps, dtype=float) * vehicle.wheel_radius_m
     ok = np.isfinite(p) & (np.abs(np.nan_to_num(p, nan=np.inf)) <= config.max_abs_power_w)
+    bad = ~ok & ~np.isnan(p)  # present but unusable (counted as invalid)
+    charging = np.zeros(n, dtype=bool)
+    if config.charging_power_w > 0.0:  # a charger at a standstill: not a load
+        charging = ok & (np.asarray(sim.mode) == 0) & (np.nan_to_num(p) < -config.charging_power_w)
+        ok &= ~charging
     g = cal.gain.v(
         sim.motor_speed_radps,
         sim.motor_torque_nm,
@@ -464,9 +479,10 @@ def run_calibration(
     snaps = {int(k) for k in snapshot_at}
     out: Dict[int, Calibration] = {}
     ends, vals, sds, nus, ss = [], [], [], [], []
-    cal.invalid = int(np.count_nonzero(~ok & ~np.isnan(p))) if n else 0
+    cal.invalid = int(np.count_nonzero(bad)) if n else 0
     invalid_final = cal.invalid
     cal.invalid = 0
+    chg_cum = np.cumsum(charging)
     dtl, vml, pml, pbl, gl = dt.tolist(), vm.tolist(), pm.tolist(), pb.tolist(), g.tolist()
     frl, fal, fml, mvl, vl, cl, frel = (
         fr.tolist(),
@@ -491,8 +507,13 @@ def run_calibration(
             nus.append(cal.last_innovation_j)
             ss.append(cal.last_innovation_var_j2)
         if k in snaps:
-            out[k] = replace(cal.calibration(), invalid=cal.invalid + _count_upto(ok, p, k))
+            out[k] = replace(
+                cal.calibration(),
+                invalid=cal.invalid + int(np.count_nonzero(bad[: k + 1])),
+                charging_samples=int(chg_cum[k]),
+            )
     cal.invalid += invalid_final
+    cal.charging = int(chg_cum[-1]) if n else 0
     m = cal.n
     return CalibrationRun(
         snapshots=out,
@@ -504,9 +525,3 @@ def run_calibration(
         innovation_j=np.asarray(nus, dtype=float),
         innovation_var_j2=np.asarray(ss, dtype=float),
     )
-
-
-def _count_upto(ok: np.ndarray, p: np.ndarray, k: int) -> int:
-    """Bad (present but unusable) measurements among samples 0..k."""
-    s = slice(0, k + 1)
-    return int(np.count_nonzero(~ok[s] & ~np.isnan(p[s])))

@@ -22,7 +22,9 @@ class Calibration:
     nothing learned beyond the prior, 1 = fully determined by the data; the height states are
     not listed); ``covariance``: the full state covariance (row-major, ``names`` order);
     ``distance_m``/``time_s``: distance and time learned over (valid windows since the start);
-    ``distance_since_start_m``/``time_since_start_s``: the clocks of the start-up transients."""
+    ``distance_since_start_m``/``time_since_start_s``: the clocks of the start-up transients;
+    ``charging_samples``: measured samples left out as external charging (a standstill with the
+    battery charging, ``CalibrationConfig.charging_power_w``)."""
 
     names: Tuple[str, ...]
     values: Dict[str, float]
@@ -40,6 +42,7 @@ class Calibration:
     changes: int
     invalid: int
     noise_scale: float
+    charging_samples: int = 0  # measured samples left out as external charging
 
     @property
     def rolling(self) -> float:
@@ -124,5 +127,6 @@ class Calibration:
             'rejected_windows': self.rejected,
             'changes_detected': self.changes,
             'invalid_samples': self.invalid,
+            'charging_samples': self.charging_samples,
             'noise_scale': self.noise_scale,
         }

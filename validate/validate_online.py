@@ -18,10 +18,12 @@ range:   the range estimator's consumption at 20/40/60 % of each trip against wh
          which is RangeConfig.model_rel_std (the model side's error as a forecast of the road
          ahead).
 reference: which reference the calibrated model should predict for the range: the consumption of
-         the rest of each trip (as for range) against the calibrated model on UDDS with the aux
-         draw of late (EMA 300 s), on UDDS with the aux at this drive's pace (its time per km),
-         and on the drive so far itself (grade removed; all of it, or forgotten over 5 / 15 km;
-         aux as logged or of late).
+         the rest of each trip (as for range, at 5/10/20/40/60 % of it) against the calibrated
+         model on UDDS with the aux draw of late (EMA 300 s) at the cycle's pace, at this drive's
+         own pace (its time per km so far), at the drive's pace with the cycle's counted as
+         L0 km of driving (1 ... 50 km; 10 km: OnlineCalibration.pace_prior_m, what the nodes
+         use), and on the drive so far itself (grade removed; all of it, or forgotten over
+         5 / 15 km; aux as logged or of late).
 current: the model's current and SOC drop over each trip against the measured current and the
          BMS SoC drop: open loop, the calibrated chain (StreamingModel.set_vehicle with each
          applied estimate, what model_node publishes with calibration apply) and the calibrated
@@ -35,6 +37,7 @@ validate_forecast.py declares them.  Vehicle, EKF settings and start SOC as bev 
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 from pathlib import Path
 import sys
@@ -62,6 +65,8 @@ from bev_energy_model.core.range_estimator import RangeConfig, RangeEstimator  #
 
 CMD = 'PYTHONPATH=bev_energy_model python validate/validate_online.py --part {}'
 FRACTIONS = (0.2, 0.4, 0.6)
+REF_FRACTIONS = (0.05, 0.1, 0.2, 0.4, 0.6)  # part reference: the start of a drive too
+PACE_PRIOR_KM = inspect.signature(OnlineCalibration).parameters['pace_prior_m'].default / 1000.0
 DELAY_S = 20.0  # calibration_delay_s of the nodes
 RANGE_EVERY = 10  # range_every_n of ekf_node
 
@@ -293,15 +298,19 @@ def part_reference(data: Path) -> None:
         )
         aux_now = vf.ema(tr.time_s, tr.aux_power_w, 300.0)
         out = {}
-        for f, k in zip(FRACTIONS, checkpoint_indices(tr.distance_m, FRACTIONS)):
+        for f, k in zip(REF_FRACTIONS, checkpoint_indices(tr.distance_m, REF_FRACTIONS)):
             w = wins[np.searchsorted(ends, tr.time_s[k] - DELAY_S, side='right') - 1]
             x = w.calibration.values
             rest = (e[-1] - e[k]) / 3600.0 / ((tr.distance_m[-1] - tr.distance_m[k]) / 1000.0)
-            pace = sums[: k + 1, 8].sum() / (sums[: k + 1, 7].sum() / 1000.0)
+            t_s, d_km = sums[: k + 1, 8].sum(), sums[: k + 1, 7].sum() / 1000.0
             v = {
-                'UDDS, aux of late': rc(w.calibration, aux_now[k])[0],
-                "UDDS, aux at the drive's pace": rc(w.calibration, aux_now[k], pace)[0],
+                "UDDS, aux of late, the cycle's pace": rc(w.calibration, aux_now[k])[0],
+                "  ... the drive's own pace": rc(w.calibration, aux_now[k], t_s / d_km)[0],
             }
+            for L0 in (1.0, 3.0, 10.0, 20.0, 50.0):
+                pace = (t_s + rc.s_per_km * L0) / (d_km + L0)
+                lab = f'  ... prior of {L0:g} km' + (' (nodes)' if L0 == PACE_PRIOR_KM else '')
+                v[lab] = rc(w.calibration, aux_now[k], pace)[0]
             for lab, fm in (('all', None), ('5 km', 5000.0), ('15 km', 15000.0)):
                 v[f'drive so far ({lab}), aux logged'] = _drive_ref(sums, k, x, None, fm)
                 v[f'drive so far ({lab}), aux of late'] = _drive_ref(sums, k, x, aux_now[k], fm)
@@ -310,15 +319,20 @@ def part_reference(data: Path) -> None:
     for g in ('fit', 'held'):
         print(
             f'  {g.upper()} trips: the rest of the trip Wh/km vs the prediction, |error| median / '
-            'mean error / rms [%] at 20 / 40 / 60 %'
+            'mean error / rms [%] at '
+            + ' / '.join(f'{f:.0%}' for f in REF_FRACTIONS)
+            + '; rms over all'
         )
         for key in res[0][1][0.4][1]:
             cells = []
-            for f in FRACTIONS:
+            errs = []
+            for f in REF_FRACTIONS:
                 err = np.array([100 * (o[f][1][key] / o[f][0] - 1) for gg, o in res if gg == g])
                 med, mean, rms = np.median(np.abs(err)), np.mean(err), np.sqrt(np.mean(err**2))
-                cells.append(f'{med:4.1f} {mean:+5.1f} {rms:4.1f}')
-            print(f'    {key:<34} ' + ' | '.join(cells))
+                cells.append(f'{med:4.1f} {mean:+5.1f} {rms:5.1f}')
+                errs.append(err)
+            rms_all = float(np.sqrt(np.mean(np.concatenate(errs) ** 2)))
+            print(f'    {key:<34} ' + ' | '.join(cells) + f' | {rms_all:5.1f}')
     print()
 
 

@@ -188,3 +188,30 @@ def test_the_calibrated_chain_follows_the_measured_pack():
     oc.reset(0.9)
     assert oc.current is None and oc.pending == 0 and oc.estimator.updates == 0
     assert oc.model.vehicle is VEH and oc.model.soc == 0.9
+
+
+def test_the_pace_has_the_reference_cycles_as_its_prior():
+    """The drive's pace for the aux per km ahead: the reference cycle's at the start, the drive's
+    own as its distance outweighs ``pace_prior_m``, continuous in between - a 10-minute jam at
+    the start (TripA08) no longer switches the model's Wh/km at its first km."""
+    c = resample(load_cycle('udds'), 10.0)
+    jam = np.arange(0.0, 600.0, 0.1)
+    t = np.concatenate([jam, c.time_s + 600.1])
+    v = np.concatenate([np.full(jam.size, 0.5), c.speed_mps])  # crawling at 0.5 m/s: 300 m
+    p = np.full(t.size, 3000.0)  # (the measured power does not enter the pace)
+    oc = OnlineCalibration(VEH)
+    s_ref = oc.reference.s_per_km
+    assert oc.pace_s_per_km == pytest.approx(s_ref)
+    rows = _rows(t, v)
+    wins = []
+    for k in range(t.size):
+        wins += oc.add_row(t[k], rows[k])
+        wins += oc.add_measurement(t[k], p[k])
+    d_km = oc._pace_d / 1000.0
+    assert oc.pace_s_per_km == pytest.approx((oc._pace_t + 10.0 * s_ref) / (d_km + 10.0))
+    cons = np.array([w.consumption_wh_per_km for w in wins])
+    assert np.max(np.abs(np.diff(cons))) < 10.0  # no step (was ~3x at the first km)
+    own = OnlineCalibration(VEH, pace_prior_m=0.0)
+    assert own.pace_s_per_km is None  # not moved yet: the cycle's
+    with pytest.raises(ValueError):
+        OnlineCalibration(VEH, pace_prior_m=-1.0)

@@ -118,7 +118,9 @@ class RangeConfig:
     model_rel_std: float = 0.29  # the same for the calibrated model's (on top of the std from
     #                                        its calibration): how the rest of a drive differs
     #                                        from its reference prediction (rms on the fit trips
-    #                                        at 20/40/60 %: validate_online.py --part range)
+    #                                        at 20/40/60 %: validate_online.py --part range;
+    #                                        measured 0.29 with the drive's own pace, 0.23 since
+    #                                        the pace has its 10 km prior: kept, not re-tuned)
     blend: str = 'inverse_variance'  # history vs model: 'inverse_variance' (weights 1/var) or
     #                                        'distance' (weight window distance / window_m)
     history_rel_std: float = 1.14  # inverse variance: relative 1-sigma error of the history

@@ -33,8 +33,16 @@ start-up part decaying in time).
 Each snapshot also carries the calibrated model's consumption on a reference drive
 (:class:`~.reference.ReferenceConsumption`: the cycle's road load per km, the aux draw of late -
 the reference model's aux power, exponentially averaged over ``aux_time_s`` - at the drive's own
-pace, its time per km since the start once it has covered ``pace_min_m``), for a range
-estimator.
+pace: its time per km since the start, with the reference cycle's pace counted as
+``pace_prior_m`` of driving), for a range estimator.  The prior keeps the first kilometres from
+setting the pace alone: TripA08 crawls 400 m in a 10-minute jam at its start, and the pace
+taken from its first kilometre as it was (the drive's own from 1 km on) tripled the model's
+Wh/km and dropped the range from 133 to 50 km at that kilometre (now: 112 -> 107 km through
+the jam).  Chosen on the fit trips (``validate_online.py --part reference``): the rms error of
+the rest of the trip's Wh/km over their 5/10/20/40/60 % checkpoints is 57 % with the drive's
+own pace from 1 km on, 37 / 30 / 26 / 25 / 25 % with a prior of 1 / 3 / 10 / 20 / 50 km and
+25 % with the cycle's pace alone; 10 km is the shortest prior within a point of the lowest, and
+keeps most of what the drive's pace tells at 40 % (rms 13 %, the cycle's 18 %).
 """
 
 from __future__ import annotations
@@ -83,17 +91,19 @@ class OnlineCalibration:
         reference_cycle: str = 'udds',
         aux_time_s: float = 300.0,
         soc0: Optional[float] = None,
-        pace_min_m: float = 1000.0,
+        pace_prior_m: float = 10000.0,
     ):
         if not (delay_s >= 0 and max_gap_s > 0 and wait_s > 0 and aux_time_s > 0):
             raise ValueError('OnlineCalibration: delay_s >= 0, max_gap_s, wait_s, aux_time_s > 0')
+        if not pace_prior_m >= 0:
+            raise ValueError('OnlineCalibration: pace_prior_m >= 0')
         self.vehicle = vehicle
         self.estimator = LoadCalibrator(vehicle, config)
         self.delay_s = float(delay_s)
         self.max_gap_s = float(max_gap_s)
         self.wait_s = float(wait_s)
         self.aux_time_s = float(aux_time_s)
-        self.pace_min_m = float(pace_min_m)
+        self.pace_prior_m = float(pace_prior_m)
         self.reference = reference_consumption_model(vehicle, reference_cycle)
         self.model = StreamingModel(vehicle, soc0=soc0)
         self.out_of_order = 0
@@ -131,10 +141,15 @@ class OnlineCalibration:
 
     @property
     def pace_s_per_km(self) -> Optional[float]:
-        """The drive's time per km since the start (None before pace_min_m)."""
-        if self._pace_d < self.pace_min_m:
+        """The drive's time per km [s/km] for the aux draw ahead: its time per km since the
+        start (charging stops left out) with the reference cycle's pace counted as
+        ``pace_prior_m`` of driving (see the module doc); ``pace_prior_m`` 0: the drive's own,
+        None before it has moved."""
+        L = self.pace_prior_m
+        d = self._pace_d
+        if L <= 0.0 and d <= 0.0:
             return None
-        return self._pace_t / (self._pace_d / 1000.0)
+        return (self._pace_t + self.reference.s_per_km * L / 1000.0) / ((d + L) / 1000.0)
 
     @property
     def pending(self) -> int:

@@ -9,16 +9,19 @@ the one the caller believes now (the logged aux power lately) plus the calibrati
 unlogged draw.
 
 Which reference: the road load per km of a shipped cycle (``udds`` by default), and the aux draw
-per km at *this drive's* pace (its time per km so far, stops included) when the caller gives it.
-The aux energy per km is the aux power times the time per km, so it depends on the pace first of
-all - a 3 kW heater costs 95 Wh/km at UDDS's 31 km/h and 40 Wh/km at 75 km/h - and the pace is
-what the drive so far shows best; the road load per km depends on the speed profile far less.
-Measured on the fit trips (validate/validate_online.py --part reference: the rest of each trip's
-Wh/km from 20/40/60 % of it): UDDS road load + aux at the drive's pace |error| median 15/7/9 %
-(rms 25/11/19 %) against UDDS alone 19/12/13 % (25/16/19 %) and the calibrated model of the drive
-so far (grade removed, 5 or 15 km forgetting or none) 24-26/18-21/19-23 %: the rest of a trip is
-cheaper per km than its first part on most trips, so the drive's own speed profile carries its
-early part forward.
+per km at *this drive's* pace when the caller gives it (``OnlineCalibration.pace_s_per_km``: its
+time per km so far, stops included, charging stops not, with the cycle's pace counted as 10 km
+of driving).  The aux energy per km is the aux power times the time per km, so it depends on the
+pace first of all - a 3 kW heater costs 95 Wh/km at UDDS's 31 km/h and 40 Wh/km at 75 km/h - and
+the pace is what the drive so far shows best once it has gone some way; the road load per km
+depends on the speed profile far less.  Measured on the fit trips (validate/validate_online.py
+--part reference: the rest of each trip's Wh/km from 5/10/20/40/60 % of it), rms error 104/64/
+31/10/20 % with the drive's own pace (from its first km), 33/31/27/13/19 % with the 10 km prior,
+29/27/27/18/23 % with the cycle's pace alone (the drive's pace pays from ~40 % on; its first
+kilometres - a jam, a slow start - overstate the aux per km ahead); the calibrated model of the
+drive so far (grade removed, 5 or 15 km forgetting or none) 83-88 % over all: the rest of a
+trip is cheaper per km than its first part on most trips, so the drive's own speed profile
+carries its early part forward.
 
 The prediction is linear in the corrections, about the preset::
 

@@ -21,9 +21,10 @@ oracle: what the model could do at best: per trip and checkpoint the energy ahea
         logged HVAC ahead by open loop, by the calibration at the checkpoint and by an ORACLE -
         the calibration's state at the END of the drive (it saw the rest's measured power), its
         transients' clocks and height error taken at the checkpoint - and by the checkpoint's
-        calibration with only the ORACLE's road-load factors.  Where the ORACLE misses, the
-        model's structure (or the log) is the limit; where only the causal one does, what the
-        drive so far tells about the rest.
+        calibration with only the ORACLE's road-load factors, and by the constant corrections
+        that explain the part before the checkpoint best (a batch fit in hindsight of it).
+        Where the ORACLE misses, the model's structure (or the log) is the limit; where only the
+        causal ones do, what the drive so far tells about the rest.
 sim:    a truth vehicle that differs from the preset (c_rr x 1.3, C_d A x 0.85, +150 kg, +500 W
         aux, the aged pack of ``bev run`` with its sensor noise and 0.5 A current bias) on
         UDDS/HWFET/US06 x2 with hills, the grade seen through a noisy GPS elevation conditioned as
@@ -449,15 +450,47 @@ def _energy_ahead_wh(veh, cfg, tr, k, hvac_ahead_w, soc0, tb_c, cal, calibrated=
     ).energy_wh
 
 
+class _WindowLog(LoadCalibrator):
+    """LoadCalibrator that keeps each window's sums (measured - model energy, the rolling, aero,
+    aux and mass regressors, its time and sum P_model^2 dt) for the batch fit of oracle_rows."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.log: List[tuple] = []
+
+    def _update(self) -> None:
+        self.log.append((self.aY, self.aR, self.aA, self.aX, self.aM, self.aT, self.aE2))
+        super()._update()
+
+
+def _past_batch_j(log: np.ndarray, ends: np.ndarray, k: int, c: CalibrationConfig, scale: float):
+    """The best constant (rolling, aero, aux, mass) corrections for the windows up to sample
+    ``k`` in hindsight of them (weighted least squares with the estimator's window variance
+    x ``scale`` and its priors as a ridge) and the energy they add to the windows after ``k``
+    [J]: the part before's best explanation carried forward (no start-up transients or height
+    states, unlike the filter)."""
+    Y, H = log[:, 0], log[:, [1, 2, 3, 4]]
+    R = (c.power_noise_w2s * log[:, 5] + c.power_rel_w2s * log[:, 6]) * scale
+    past = ends <= k
+    sd = np.array([c.rolling_prior_std, c.aero_prior_std, c.aux_prior_std_w, c.mass_prior_std])
+    w = 1.0 / R[past]
+    A = H[past].T @ (H[past] * w[:, None]) + np.diag(1.0 / sd**2)
+    th = np.linalg.solve(A, H[past].T @ (Y[past] * w))
+    return float(H[~past].sum(axis=0) @ th)
+
+
 def oracle_rows(trips: Dict[str, TripData], cfg: Optional[ForecastConfig] = None):
     """Per trip and checkpoint: the energy ahead predicted with the logged HVAC ahead (known, so
     only the road load, drivetrain and unlogged loads are left) by open loop, by the calibration
     at the checkpoint (causal, as ``bev forecast``) and by an ORACLE - the calibration's state at
     the END of the drive (it has seen the measured power of the whole rest), its transients'
     clocks and its GPS height error taken at the checkpoint and at the end: what the same model
-    with the best corrections the estimator can find for this drive predicts; and the causal
-    state with only the ORACLE's road-load factors (rolling, aero, mass).  Returns rows
-    ``(trip, group, fraction, measured_wh, open_wh, causal_wh, oracle_wh, oracle_road_wh)``."""
+    with the best corrections the estimator can find for this drive predicts; the causal
+    state with only the ORACLE's road-load factors (rolling, aero, mass); and open loop plus the
+    constant corrections that explain the part before the checkpoint best, in hindsight of it
+    (:func:`_past_batch_j`).  Returns rows
+    ``(trip, group, fraction, measured_wh, open_wh, causal_wh, oracle_wh, oracle_road_wh,
+    past_batch_wh)``."""
     from bev_energy_model.core.forecast import (
         _ekf_start_soc,
         _ffill,
@@ -485,7 +518,16 @@ def oracle_rows(trips: Dict[str, TripData], cfg: Optional[ForecastConfig] = None
             soc0=soc0,
             battery_temperature_c=tb,
         )
-        run = run_calibration(veh, ref, tr.battery_power_w, cfg.calibration, list(ks) + [n - 1])
+        wl = _WindowLog(veh, cfg.calibration)
+        run = run_calibration(
+            veh,
+            ref,
+            tr.battery_power_w,
+            cfg.calibration,
+            list(ks) + [n - 1],
+            calibrator=lambda v, c, w=wl: w,
+        )
+        log = np.asarray(wl.log, dtype=float)
         end = run.snapshots[n - 1]
         for f, k in zip(FRACTIONS, ks):
             now = run.snapshots[k]
@@ -505,16 +547,21 @@ def oracle_rows(trips: Dict[str, TripData], cfg: Optional[ForecastConfig] = None
             for n_ in ('rolling', 'aero', 'mass'):
                 if n_ in road:
                     road[n_] = end.values[n_]
+            open_wh = _energy_ahead_wh(*args, prior, calibrated=False)
+            batch_j = _past_batch_j(
+                log, run.window_end_index, k, cfg.calibration, run.final.noise_scale
+            )
             out.append(
                 (
                     name,
                     group(name),
                     float(f),
                     measured_energy_after_wh(tr, k),
-                    _energy_ahead_wh(*args, prior, calibrated=False),
+                    open_wh,
                     _energy_ahead_wh(*args, now),
                     _energy_ahead_wh(*args, oracle),
                     _energy_ahead_wh(*args, replace(now, values=road)),
+                    open_wh + batch_j / 3600.0,
                 )
             )
     return out
@@ -529,7 +576,10 @@ def part_oracle(data: Path) -> Dict:
         '   energy ahead, logged HVAC ahead for all three (so the HVAC belief is out); ORACLE = '
         'the calibration at the END of the drive (it saw the measured power of the rest); '
         '"only its road load": the calibration at the checkpoint with the ORACLE\'s rolling, '
-        'aero and mass factors'
+        'aero and mass factors; "best constant corrections of the part before": open loop plus '
+        'the (rolling, aero, aux, mass) corrections fitted in hindsight on the windows before '
+        'the checkpoint (weighted least squares, the priors as a ridge; no start-up transients '
+        'or height states): the corrections that explain the part before best, carried forward'
     )
     t0 = time.perf_counter()
     rows = oracle_rows(load_trips(data))
@@ -539,7 +589,7 @@ def part_oracle(data: Path) -> Dict:
             rs = [r for r in rows if r[1] == g and r[2] == f]
             e = {
                 lab: [100.0 * (r[i] - r[3]) / r[3] for r in rs]
-                for lab, i in (('open', 4), ('causal', 5), ('oracle', 6), ('road', 7))
+                for lab, i in (('open', 4), ('causal', 5), ('oracle', 6), ('road', 7), ('past', 8))
             }
             res[(g, f)] = {lab: _ms(x) for lab, x in e.items()}
             print(
@@ -547,7 +597,9 @@ def part_oracle(data: Path) -> Dict:
                 f'{res[(g, f)]["open"][0]:5.2f}/{res[(g, f)]["open"][1]:5.1f} %  calibrated '
                 f'{res[(g, f)]["causal"][0]:5.2f}/{res[(g, f)]["causal"][1]:5.1f} %  ORACLE '
                 f'{res[(g, f)]["oracle"][0]:5.2f}/{res[(g, f)]["oracle"][1]:5.1f} %  only its '
-                f'road load {res[(g, f)]["road"][0]:5.2f}/{res[(g, f)]["road"][1]:5.1f} %;  bias '
+                f'road load {res[(g, f)]["road"][0]:5.2f}/{res[(g, f)]["road"][1]:5.1f} %  best '
+                f'constant corrections of the part before {res[(g, f)]["past"][0]:5.2f}/'
+                f'{res[(g, f)]["past"][1]:5.1f} %;  bias '
                 f'calibrated {float(np.mean(e["causal"])):+.1f} %, ORACLE '
                 f'{float(np.mean(e["oracle"])):+.1f} %'
             )

@@ -4,6 +4,7 @@ held-out) are `make validate`'s; this only keeps a regression from passing unnot
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -58,7 +59,8 @@ def test_oracle_calibration_on_two_fit_trips():
     assert sorted((r[0], r[2]) for r in rows) == sorted(
         (n, f) for n in trips for f in vf.FRACTIONS
     )
-    for name, group, f, meas, open_wh, causal, oracle, _road in rows:
+    for name, group, f, meas, open_wh, causal, oracle, _road, past in rows:
         assert group == 'fit' and meas > 0
         assert abs(oracle - meas) / meas < 0.025, (name, f, oracle, meas)
         assert open_wh != causal  # the calibration at the checkpoint is not the preset
+        assert math.isfinite(past) and past != open_wh  # the batch fit of the part before

@@ -275,7 +275,7 @@ class RangeEstimator:
         self._m_p1 = 0.0  # forgotten sum of P dt [W s]
         # empirical capacity: SOC/energy reference
         self._ref: Optional[Tuple[float, float, float]] = None  # (soc, soc_var, energy_wh)
-        # external charging: the energy a charger put in (<= 0), kept out of the history
+        # external charging: the energy a charger put in [Wh], kept out of the history
         self.charged_wh = 0.0
         self.charging_s = 0.0
         self._chg_prev: Optional[Tuple[float, float, float]] = None  # (time, distance, energy)
@@ -325,10 +325,10 @@ class RangeEstimator:
             t0, d0, e0 = prev
             dt = t - t0
             if dt > 0.0 and 0.0 <= d - d0 < 0.3 * dt and (e - e0) * 3600.0 / dt < -thr:
-                self.charged_wh += e - e0
+                self.charged_wh += e0 - e
                 self.charging_s += dt
                 self._ref = None
-        return e - self.charged_wh
+        return e + self.charged_wh
 
     def _history(self, d: float, e: float, use: bool, t: float) -> None:
         """Store the consumption history in segments of >= sample_m.  ``use=False`` (SOC in the
@@ -676,7 +676,7 @@ class RangeEstimator:
             capacity_used_ah=q,
             loss_moment_w=m,
             change_count=self.change_count,
-            charged_wh=-self.charged_wh,
+            charged_wh=self.charged_wh,
         )
         self._last = out
         return out

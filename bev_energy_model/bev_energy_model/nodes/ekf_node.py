@@ -282,7 +282,7 @@ class EkfNode(ChainNode):
             'state_saved_stamp': self._saved_t if self._saved_t is not None else '',
             'state_save_errors': self.state_save_errors,
             'skipped_before_state': self.skipped_before_state,
-            'range_charged_wh': -self.stage.range.charged_wh,
+            'range_charged_wh': self.stage.range.charged_wh,
             'range_charging_s': self.stage.range.charging_s,
         }
         values.update({f'events.{k}': v for k, v in self.events.items()})

@@ -133,13 +133,8 @@ class LoadCalibrator:
         ok = p is not None and math.isfinite(p) and abs(p) <= self.cfg.max_abs_power_w
         if not ok and p is not None and not math.isnan(p):
             self.invalid += 1  # present but unusable (inf, absurd); None/NaN = no measurement
-        if (
-            ok
-            and self.cfg.charging_power_w > 0.0
-            and row.mode == 0
-            and p < -self.cfg.charging_power_w
-        ):
-            ok = False  # a charger at a standstill: not a load (CalibrationConfig)
+        if ok and self.is_charging(row, p):
+            ok = False  # not a load
             self.charging += 1
         prev = self._pprev
         self._pprev = float(p) if ok else None
@@ -166,6 +161,13 @@ class LoadCalibrator:
             row.mode != 0,
             0.0 if row.limits & BATTERY_LIMIT_BITS else 1.0,
         )
+
+    def is_charging(self, row, measured_power_w: Optional[float]) -> bool:
+        """Whether the measured power at a reference-model row is a charger's: a standstill
+        (the row's mode 0) with the power below ``-charging_power_w`` (CalibrationConfig)."""
+        thr = self.cfg.charging_power_w
+        p = measured_power_w
+        return thr > 0.0 and row.mode == 0 and p is not None and p < -thr
 
     def _add(self, dt, vm, pm, pb, g, fr, fa, fm, moving, free=1.0) -> bool:
         """Accumulate one valid step (the transients' clocks are already at its end)."""

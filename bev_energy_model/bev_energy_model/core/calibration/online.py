@@ -176,12 +176,6 @@ class OnlineCalibration:
         self._rows.append((float(time_s), row, tag))
         return self._match()
 
-    def _charging(self, row, p: Optional[float]) -> bool:
-        """Whether the measured power ``p`` at the row is a charger's (the estimator's rule,
-        CalibrationConfig.charging_power_w)."""
-        thr = self.estimator.cfg.charging_power_w
-        return thr > 0.0 and row.mode == 0 and p is not None and p < -thr
-
     def _advance(self, row, charging: bool = False) -> None:
         """The pace and the aux draw's average up to ``row``, the row being consumed: counted
         as rows are matched, not as they arrive, so that a window's values do not depend on
@@ -219,7 +213,7 @@ class OnlineCalibration:
                 break
             rows.popleft()
             self._fed_t = t
-            self._advance(row, self._charging(row, p))
+            self._advance(row, self.estimator.is_charging(row, p))
             if p is None or not math.isfinite(p):
                 self.unmatched += 1
             else:

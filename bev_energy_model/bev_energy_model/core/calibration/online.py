@@ -35,13 +35,14 @@ Each snapshot also carries the calibrated model's consumption on a reference dri
 the reference model's aux power, exponentially averaged over ``aux_time_s`` - at the drive's own
 pace: its time per km since the start, with the reference cycle's pace counted as
 ``pace_prior_m`` of driving), for a range estimator.  The prior keeps the first kilometres from
-setting the pace alone: TripA08 crawls 400 m in a 10-minute jam at its start, and the pace
-taken from its first kilometre as it was (the drive's own from 1 km on) tripled the model's
-Wh/km and dropped the range from 133 to 50 km at that kilometre (now: 112 -> 107 km through
-the jam).  Chosen on the fit trips (``validate_online.py --part reference``): the rms error of
-the rest of the trip's Wh/km over their 5/10/20/40/60 % checkpoints is 57 % with the drive's
-own pace from 1 km on, 37 / 30 / 26 / 25 / 25 % with a prior of 1 / 3 / 10 / 20 / 50 km and
-25 % with the cycle's pace alone; 10 km is the shortest prior within a point of the lowest, and
+setting the pace alone: TripA08 crawls ~400 m in a 10-minute jam after its first 680 m, and
+the pace taken from its first kilometre as it was (the drive's own from 1 km on: 730 s/km)
+raised the model's Wh/km from 132 to 350 and dropped the range from 133 to 50 km at that
+kilometre (now: 112 -> 107 km through the jam).  Chosen on the fit trips
+(``validate_online.py --part reference``): the rms error of the rest of the trip's Wh/km over
+their 5/10/20/40/60 % checkpoints is 57 % with the drive's own pace from 1 km on,
+37 / 30 / 26 / 25 / 25 % with a prior of 1 / 3 / 10 / 20 / 50 km and 25 % with the cycle's
+pace alone; 10 km is the shortest prior within a point of the lowest, and
 keeps most of what the drive's pace tells at 40 % (rms 13 %, the cycle's 18 %).
 """
 

@@ -76,6 +76,7 @@ from .calibration import (
 )
 from .ekf import EkfConfig, SocEkf, config_for_vehicle, run_ekf
 from .model import simulate
+from .range_estimator import CHARGING_STANDSTILL_MPS
 from .trip_data import HvacBelief, TripData, ema
 from .vehicle import VehicleParams
 
@@ -255,7 +256,8 @@ def history_forecast_wh(trip: TripData, k: int, charging_power_w: float = 500.0)
     pe = 0.5 * (p[1:] + p[:-1])
     v = trip.speed_mps[: k + 1]
     if charging_power_w > 0.0:
-        pe = np.where((np.maximum(v[1:], v[:-1]) < 0.3) & (pe < -charging_power_w), 0.0, pe)
+        still = np.maximum(v[1:], v[:-1]) < CHARGING_STANDSTILL_MPS
+        pe = np.where(still & (pe < -charging_power_w), 0.0, pe)
     e = float(np.nansum(pe * np.diff(trip.time_s[: k + 1])) / 3600.0)
     if d[k] <= 0.0:
         return float('nan')

@@ -189,6 +189,11 @@ class RangeConfig:
             raise ValueError('RangeConfig.charging_power_w must be >= 0')
 
 
+#: below this mean speed [m/s] a step is a standstill for the charging rule (RangeConfig /
+#: core.forecast.history_forecast_wh): a parked car can only discharge
+CHARGING_STANDSTILL_MPS = 0.3
+
+
 @dataclass
 class RangeOutput:
     """One range estimate: the bev_msgs/RangeEstimate fields plus diagnostic extras."""
@@ -315,16 +320,17 @@ class RangeEstimator:
 
     def _driving_energy(self, t: float, d: float, e: float) -> float:
         """The cumulative battery energy without what a charger put in (see "Charging" in the
-        module doc): an increment at a standstill (under 0.3 m/s on average) whose mean power is
-        below ``-charging_power_w`` is a charger's; it is kept out, and the capacity's SOC
-        reference is taken anew after it (the SOC rose without driving energy)."""
+        module doc): an increment at a standstill (below CHARGING_STANDSTILL_MPS on average)
+        whose mean power is below ``-charging_power_w`` is a charger's; it is kept out, and the
+        capacity's SOC reference is taken anew after it (the SOC rose without driving energy)."""
         prev = self._chg_prev
         self._chg_prev = (t, d, e)
         thr = self.cfg.charging_power_w
         if prev is not None and thr > 0.0:
             t0, d0, e0 = prev
             dt = t - t0
-            if dt > 0.0 and 0.0 <= d - d0 < 0.3 * dt and (e - e0) * 3600.0 / dt < -thr:
+            still = 0.0 <= d - d0 < CHARGING_STANDSTILL_MPS * dt
+            if dt > 0.0 and still and (e - e0) * 3600.0 / dt < -thr:
                 self.charged_wh += e0 - e
                 self.charging_s += dt
                 self._ref = None

@@ -18,8 +18,9 @@ still queued, finishes the bag and exits; then the launch ends.  ``exit_at_end:=
 the nodes up until Ctrl-C.  A chain node that exits before the end of the drive shuts the launch
 down as well (the recorder still finishes its bag), instead of leaving the player stalled.
 
-Ctrl-C (SIGINT, once or several times) or SIGTERM: every node finishes cleanly and exits 0; the
-recorder finishes the bag (nodes/process.ShutdownSignals).
+Ctrl-C (SIGINT, once, twice or a burst) or SIGTERM to the process group: every node finishes
+cleanly and exits 0; the recorder finishes the bag (nodes/process.ShutdownSignals), and
+``ros2 launch`` exits 0 (nodes/launch_process.quiet_sigint_in_ros2_launch).
 
 Log time of the bag (``log_time``): ``header`` (the drive's own time) by default with
 ``max_speed:=true``, where the reception times would squeeze the drive into the seconds it took to
@@ -38,6 +39,7 @@ from launch.substitutions import IfElseSubstitution, LaunchConfiguration, NotEqu
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
+from bev_energy_model.nodes.launch_process import quiet_sigint_in_ros2_launch
 from bev_energy_model.pipeline import registry as _registry  # RECORDED: the chain topics
 
 PACKAGE = 'bev_energy_model'
@@ -74,6 +76,9 @@ _EKF_OUT = _outputs(('soc_estimate', 1), ('range_estimate', 0), ('ekf/battery_st
 
 
 def generate_launch_description():
+    # ros2 launch itself: SIGINT through launch's handler only, never a KeyboardInterrupt at a
+    # random place (Ctrl-C twice once made it exit 2 before it had stopped anything; see there)
+    quiet_sigint_in_ros2_launch()
     config = os.path.join(get_package_share_directory(PACKAGE), 'config')
     cycle = LaunchConfiguration('cycle')
     vehicle = LaunchConfiguration('vehicle')

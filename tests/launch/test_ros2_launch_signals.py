@@ -3,7 +3,10 @@ SIGINT, or two in quick succession (Ctrl-C twice; ``timeout -s INT``, which laun
 second one), to the whole process group as a terminal sends it.  Every node finishes, exits 0
 and says so; the bag is complete (footer, summary, metadata.yaml); no traceback, no rosout
 error.  Before: KeyboardInterrupt tracebacks from every node, exit -2, a bag without
-metadata.yaml that needed ``bev bag repair``, while the log said 'bag ... closed'."""
+metadata.yaml that needed ``bev bag repair``, while the log said 'bag ... closed'.  And ``ros2
+launch`` itself exits 0 (nodes/launch_process.py): Ctrl-C twice once made it exit 2 before it
+had logged or stopped anything (a KeyboardInterrupt inside its own handling of the first), a
+burst hung it."""
 
 import os
 import shutil
@@ -36,7 +39,9 @@ def _wait_until(pred, timeout):
 
 
 @pytest.mark.parametrize(
-    'signals', [(signal.SIGINT,), (signal.SIGINT, signal.SIGINT)], ids=['ctrl-c', 'ctrl-c-twice']
+    'signals',
+    [(signal.SIGINT,), (signal.SIGINT, signal.SIGINT), (signal.SIGINT,) * 50],
+    ids=['ctrl-c', 'ctrl-c-twice', 'a-burst'],
 )
 def test_ctrl_c_of_ros2_launch_finishes_every_node_and_the_bag(ros_context, tmp_path, signals):
     import rclpy
@@ -77,6 +82,8 @@ def test_ctrl_c_of_ros2_launch_finishes_every_node_and_the_bag(ros_context, tmp_
             assert _wait_until(running, 90.0), log_path.read_text()
             for s in signals:
                 os.killpg(proc.pid, s)
+                if len(signals) > 2:
+                    time.sleep(0.0002)  # a burst: each one lands somewhere else
             rc = proc.wait(timeout=60)
         finally:
             if proc.poll() is None:

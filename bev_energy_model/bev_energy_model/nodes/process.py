@@ -19,6 +19,8 @@ from bev_energy_model.nodes.common import parse_topic_counts, unmatched_outputs
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _STOP_BYTE = 0  # written to the wake-up pipe by ShutdownSignals.uninstall (no signal is 0)
+#: a SIGINT this long [s] after the first signal is Ctrl-C again (ShutdownSignals.insisting)
+INSIST_AFTER_S = 0.3
 
 
 def signal_name(signum: int) -> str:
@@ -51,6 +53,8 @@ class ShutdownSignals:
 
     def __init__(self):
         self.received: List[int] = []
+        self._times: List[float] = []  # time.monotonic() of each received signal
+        self._t0: Optional[float] = None  # when the shutdown was asked for
         self.reason: Optional[str] = None
         self._by_signal = False
         self._event = threading.Event()  # set with the reason
@@ -105,6 +109,7 @@ class ShutdownSignals:
     def request(self, reason: str) -> None:
         """Ask for a shutdown without a signal (e.g. a player at the end of its cycle)."""
         if self.reason is None:
+            self._t0 = time.monotonic()
             self.reason = reason
         self._event.set()
         gc = self._gc
@@ -115,6 +120,20 @@ class ShutdownSignals:
         """Sleep up to ``timeout_s``, less when a shutdown is requested; True if it is."""
         self._event.wait(timeout_s)
         return self.requested
+
+    def insisting(self) -> Optional[int]:
+        """A signal that insists on an end now, or None: after the one that asked for the
+        shutdown (or after the request), a SIGTERM (launch escalates to it 5 s after its SIGINT,
+        and to SIGKILL 5 s later) or a SIGINT more than INSIST_AFTER_S later - Ctrl-C pressed
+        again, not the SIGINT that launch forwards a few milliseconds after the terminal's."""
+        with self._lock:
+            if self._t0 is None:
+                return None
+            first = 1 if self._by_signal else 0
+            for signum, t in list(zip(self.received, self._times))[first:]:
+                if signum == signal.SIGTERM or t - self._t0 > INSIST_AFTER_S:
+                    return signum
+        return None
 
     def describe(self) -> str:
         """What ended the process, for the last log line."""
@@ -190,7 +209,9 @@ class ShutdownSignals:
             except Exception:  # noqa: BLE001 - logging may be gone at interpreter exit
                 pass
         self.received.append(signum)
+        self._times.append(time.monotonic())
         if first:
+            self._t0 = self._times[-1]
             self.reason = name
             self._by_signal = True
             self._event.set()
@@ -206,39 +227,53 @@ class ShutdownSignals:
 DRAIN_BUDGET_S = 30.0
 
 
-def drain_subscriptions(node, budget_s: float = DRAIN_BUDGET_S) -> Tuple[int, bool]:
+def _take(sub):
+    """The oldest message queued on ``sub`` as rclpy's take gives it, or None."""
+    try:
+        with sub.handle:
+            return sub.handle.take_message(sub.msg_type, sub.raw)
+    except Exception:  # noqa: BLE001 - destroyed meanwhile: nothing to take
+        return None
+
+
+def _deliver(node, sub, got) -> None:
+    from rclpy.subscription import Subscription
+
+    message_only = (
+        getattr(sub, '_callback_type', Subscription.CallbackType.MessageOnly)
+        == Subscription.CallbackType.MessageOnly
+    )
+    try:
+        sub.callback(*((got[0],) if message_only else got))
+    except Exception as exc:  # noqa: BLE001 - one bad message must not stop the end
+        log_error(node, f'at the end, a message on {sub.topic_name} failed: {exc!r}')
+
+
+def drain_subscriptions(node, budget_s: float = DRAIN_BUDGET_S, held=()) -> Tuple[int, bool]:
     """At the end of a process (a shutdown was requested): run the callbacks of every message
     already queued on the node's subscriptions, round robin (one per subscription and pass, as
     the executor would interleave them), until a pass finds every queue empty or ``budget_s``
-    has passed.  Timers do not run (a player must not publish more).  Returns (messages taken,
-    whether the queues were found empty).
+    has passed.  ``held``: (subscription, taken message) pairs taken off their queues before
+    (the oldest of each, see ``_wait_for_outputs``): they go first.  Timers do not run (a
+    player must not publish more).  Returns (messages taken, whether the queues were found
+    empty).
 
     Without it, a stage stopped while its input was queued lost that input: a launch whose
     player ended with 800 samples in flight recorded 428 estimates of 800 (measured here).  A
     live source keeps publishing while this runs; the first pass that finds nothing ends it."""
-    from rclpy.subscription import Subscription
-
     end = time.monotonic() + budget_s
     taken = 0
+    for sub, got in held:
+        _deliver(node, sub, got)
+        taken += 1
     while time.monotonic() < end:
         progress = False
         for sub in list(node.subscriptions):
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-            except Exception:  # noqa: BLE001 - destroyed meanwhile: nothing to take
-                continue
+            got = _take(sub)
             if got is None:
                 continue
-            message_only = (
-                getattr(sub, '_callback_type', Subscription.CallbackType.MessageOnly)
-                == Subscription.CallbackType.MessageOnly
-            )
             taken += 1
-            try:
-                sub.callback(*((got[0],) if message_only else got))
-            except Exception as exc:  # noqa: BLE001 - one bad message must not stop the end
-                log_error(node, f'at the end, a message on {sub.topic_name} failed: {exc!r}')
+            _deliver(node, sub, got)
             progress = True
         if not progress:
             return taken, True
@@ -249,30 +284,45 @@ def drain_subscriptions(node, budget_s: float = DRAIN_BUDGET_S) -> Tuple[int, bo
 FLUSH_BUDGET_S = 10.0
 
 
-def flush_publishers(node, budget_s: float = FLUSH_BUDGET_S) -> bool:
+#: one wait of :func:`flush_publishers` on one publisher [s]: rclpy holds the GIL for the
+#: whole of ``wait_for_all_acked`` (measured: a Python thread ran 1 time in a 2 s wait instead
+#: of ~2000), so a long wait froze the signal thread - the log of a Ctrl-C then came 10 s late
+FLUSH_SLICE_S = 0.02
+
+
+def flush_publishers(
+    node, budget_s: float = FLUSH_BUDGET_S, stop: Optional[Callable[[], bool]] = None
+) -> List[str]:
     """Wait (at most ``budget_s`` in all) until every reliable subscriber has acknowledged what
     this node published, so that a recorder still running gets the last messages before this
-    process's writers go away.  True when everything was acknowledged.  (The data itself is
-    delivered at once; the acknowledgements follow the writer's heartbeats: measured here 0 to
-    1.7 s after the last message on a quiet machine.  A sample the transport dropped is only
-    delivered by a retransmission, which needs the writer alive: with 3 s, a launch test on a
-    machine at load 6 on 2 cores lost 21 of 2,400 soc_estimate from the bag.  A queue that is
-    acknowledged returns at once, so the budget costs nothing when all is well.)"""
+    process's writers go away.  Returns the topics still not acknowledged ([] when all were, or
+    the context is gone); ``stop()`` true ends the wait early (run_node: another signal - in a
+    launch's shutdown its SIGTERM escalation 5 s after the SIGINT, ahead of its SIGKILL at 10 s).
+    (The data itself is delivered at once; the acknowledgements follow the writer's heartbeats:
+    measured here 0 to 1.7 s after the last message on a quiet machine.  A sample the transport
+    dropped is only delivered by a retransmission, which needs the writer alive: with 3 s, a
+    launch test on a machine at load 6 on 2 cores lost 21 of 2,400 soc_estimate from the bag.
+    A queue that is acknowledged returns at once, so the budget costs nothing when all is well.)
+    The wait is cut in slices of FLUSH_SLICE_S so that other threads run meanwhile."""
     from rclpy.duration import Duration
 
     if not node.context.ok():
-        return False
+        return []
     end = time.monotonic() + budget_s
-    ok = True
-    for pub in list(node.publishers):
-        left = end - time.monotonic()
-        if left <= 0:
-            return False
-        try:
-            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-        except Exception:  # noqa: BLE001 - a destroyed or best-effort publisher: nothing to wait
-            pass
-    return ok
+    pending = list(node.publishers)
+    slice_ = Duration(nanoseconds=int(FLUSH_SLICE_S * 1e9))
+    while pending:
+        still = []
+        for pub in pending:
+            try:
+                if not pub.wait_for_all_acked(slice_):
+                    still.append(pub)
+            except Exception:  # noqa: BLE001 - a destroyed or best-effort publisher: nothing
+                pass
+        pending = still
+        if not pending or time.monotonic() >= end or (stop is not None and stop()):
+            break
+    return [p.topic_name for p in pending]
 
 
 def _log_anyway(node, level: str, text: str, alive: Optional[bool]) -> None:
@@ -312,15 +362,40 @@ def log_error(node, text: str, alive: Optional[bool] = None) -> None:
     _log_anyway(node, 'error', text, alive)
 
 
-def _wait_for_outputs(node, signals: ShutdownSignals) -> None:
+#: a stop requested while a stage waits for its outputs with input queued: how much longer it
+#: waits for them before it processes that input anyway [s]
+MATCH_AT_STOP_BUDGET_S = 10.0
+
+
+def _matched(node, counts) -> Tuple[List[str], int]:
+    """(the unmatched outputs as text, the matched subscriptions counted up to each n)."""
+    pubs = {p.topic_name: p for p in node.publishers}
+    have = 0
+    for topic, n in counts:
+        pub = pubs.get(node.resolve_topic_name(topic))
+        have += min(n, pub.get_subscription_count() if pub is not None else 0)
+    return unmatched_outputs(node, counts), have
+
+
+def _wait_for_outputs(node, signals: ShutdownSignals) -> list:
     """``start_when_matched``: the node takes no input (is not spun: its input stays queued in
-    DDS, reliable) until its outputs are matched, or a signal asks to stop."""
+    DDS, reliable) until its outputs are matched, or a signal asks to stop.
+
+    A stop while it waits, with input queued (a launch whose player published the whole drive
+    and ended before the model's outputs were matched: the launch stops the model, which took
+    its 800 samples at once and published the first 25 states before the pack simulator's
+    subscription was matched - a CI run's bag had 775 of 800), does not process that input
+    into outputs nobody receives yet: the stage goes on waiting, up to MATCH_AT_STOP_BUDGET_S,
+    until its outputs are matched, another signal arrives (Ctrl-C again) or a subscriber that
+    was matched goes away (the chain is being stopped as a whole); then its end processes the
+    input.  With nothing queued it stops at once.  Returns the messages taken to look (the
+    oldest of each subscription's queue), for ``drain_subscriptions`` to process first."""
     if not node.has_parameter('start_when_matched'):
-        return
+        return []
     counts = parse_topic_counts(node.get_parameter('start_when_matched').value)
     missing = unmatched_outputs(node, counts)
     if not missing:
-        return
+        return []
     node.get_logger().info(f'waiting for subscribers before taking input: {", ".join(missing)}')
     t0 = time.monotonic()
     while missing and not signals.requested:
@@ -328,6 +403,43 @@ def _wait_for_outputs(node, signals: ShutdownSignals) -> None:
         missing = unmatched_outputs(node, counts)
     if not missing:
         node.get_logger().info(f'outputs matched after {time.monotonic() - t0:.2f} s: starting')
+        return []
+    held = []
+    for sub in list(node.subscriptions):
+        got = _take(sub)
+        if got is not None:
+            held.append((sub, got))
+    if not held:
+        return []  # nothing queued: nothing is lost by stopping now
+    missing, best = _matched(node, counts)
+    node.get_logger().info(
+        f'{signals.describe()} while waiting for subscribers, with input queued: waiting up to '
+        f'{MATCH_AT_STOP_BUDGET_S:g} s more for {", ".join(missing)}, so that it reaches them '
+        '(Ctrl-C again or SIGTERM: stop waiting)'
+    )
+    t1 = time.monotonic()
+    why = f'not matched within {MATCH_AT_STOP_BUDGET_S:g} s'
+    while missing and time.monotonic() < t1 + MATCH_AT_STOP_BUDGET_S:
+        insisted = signals.insisting()
+        if insisted is not None:
+            why = f'{signal_name(insisted)} received'
+            break
+        time.sleep(0.01)
+        missing, have = _matched(node, counts)
+        if have < best:
+            why = 'a matched subscriber went away (the chain is stopping)'
+            break
+        best = have
+    if not missing:
+        node.get_logger().info(
+            f'outputs matched after {time.monotonic() - t0:.2f} s: processing the queued input'
+        )
+    else:
+        node.get_logger().warning(
+            f'{why}: processing the queued input with {", ".join(missing)} unmatched '
+            '(what they would have received is lost to them)'
+        )
+    return held
 
 
 def init_process(args: Optional[List[str]] = None) -> ShutdownSignals:
@@ -342,16 +454,43 @@ def init_process(args: Optional[List[str]] = None) -> ShutdownSignals:
     return signals
 
 
+def _race_filter(previous):
+    """sys.unraisablehook that drops 'Signal N ignored due to race condition' for SIGINT /
+    SIGTERM: switching them to SIG_IGN while one is on its way (a burst) makes the interpreter
+    print that as a traceback - the signal is meant to be ignored, and a log with a traceback
+    reads as a crash."""
+
+    def hook(unraisable):
+        exc = unraisable.exc_value
+        if isinstance(exc, OSError) and any(
+            f'Signal {int(s)} ignored due to race condition' in str(exc) for s in _SIGNALS
+        ):
+            return
+        previous(unraisable)
+
+    return hook
+
+
 def end_process(signals: ShutdownSignals) -> None:
-    """After the nodes are finished and destroyed: stop the wake-up thread, shut the context
-    down, and ignore further signals - the interpreter's finalization puts the default handlers
-    back, and a signal there would kill the process with -2 after a clean shutdown."""
+    """After the nodes are finished and destroyed: stop the wake-up thread, ignore further
+    signals - the interpreter's finalization puts the default handlers back, and a signal there
+    would kill the process with -2 after a clean shutdown - and shut the context down.
+
+    ``rclpy.shutdown(uninstall_handlers=False)``: its default uninstalls rclpy's handlers, which
+    (rclpy 7.1, even when none were installed, ``SignalHandlerOptions.NO``) sets SIGINT and
+    SIGTERM to SIG_DFL and back to what they were, two system calls apart (strace of
+    ``rclpy.shutdown()``: ``rt_sigaction(SIGINT, SIG_DFL)``, ``rt_sigaction(SIGINT, <old>)``).
+    A signal of a burst that lands between the two kills the process with -2: a recorder that
+    had finished its bag and logged its clean shutdown died so in a CI run."""
     signals.uninstall()
-    if rclpy.ok():
-        rclpy.shutdown()
-    if signals.installed:
-        for sig in _SIGNALS:
-            signal.signal(sig, signal.SIG_IGN)
+    try:
+        if signals.installed:
+            sys.unraisablehook = _race_filter(sys.unraisablehook)
+            for sig in _SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown(uninstall_handlers=False)
 
 
 def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]] = None) -> int:
@@ -367,6 +506,7 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
     signals = init_process(args)
     node = None
     executor = None
+    held: list = []
     try:
         if signals.requested:  # a signal while the executable was still starting
             print(f'{signals.describe()} before the node started: not starting', file=sys.stderr)
@@ -377,7 +517,7 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
             print(f'error: {exc}', file=sys.stderr)
             return 2
         signals.attach(node)
-        _wait_for_outputs(node, signals)
+        held = _wait_for_outputs(node, signals)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
@@ -392,7 +532,7 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
     finally:
         if node is not None:
             if node.context.ok():
-                taken, empty = drain_subscriptions(node)
+                taken, empty = drain_subscriptions(node, held=held)
                 if not empty:
                     log_warn(
                         node,
@@ -413,11 +553,18 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
                         release()
                     except Exception as exc:  # noqa: BLE001 - the bag must still be finished
                         log_error(node, f'at the end, release_pending failed: {exc!r}')
-            if not flush_publishers(node):
+            unacked = flush_publishers(node, stop=lambda: signals.insisting() is not None)
+            if unacked:
+                insisted = signals.insisting()
+                why = (
+                    f'{signal_name(insisted)} received'
+                    if insisted is not None
+                    else f'not within {FLUSH_BUDGET_S:g} s'
+                )
                 log_warn(
                     node,
-                    f'not every subscriber acknowledged the last messages within '
-                    f'{FLUSH_BUDGET_S:g} s: a recorder may miss the last of them',
+                    f'not every subscriber acknowledged the last messages ({why}; '
+                    f'{", ".join(unacked)}): a recorder may miss the last of them',
                     None,
                 )
             close = getattr(node, 'close', None)

@@ -549,4 +549,6 @@ def execute(
         if pipe is not None:
             pipe.shutdown()
         if rclpy.ok():
-            rclpy.shutdown()
+            # none of rclpy's handlers are installed; uninstalling them would set SIGINT and
+            # SIGTERM to SIG_DFL for a moment (nodes/process.end_process)
+            rclpy.shutdown(uninstall_handlers=False)

@@ -49,3 +49,5 @@ energy_model:
     diag_error_reject_ratio: 0.5
     # take no input before these outputs have this many matched subscriptions, 'topic:n,...' (separate processes: what is published before a later stage or the recorder is matched is lost); '' = at once. Read-only after start.
     start_when_matched: ''
+    # at a stop (SIGINT / SIGTERM), go on taking input for at most this long, until no earlier stage publishes to this one any more: what they send while they finish still reaches it (a Ctrl-C stops every process at once); SIGTERM or Ctrl-C again ends it; 0 = stop at once [s] (range 0.0 .. 60.0). Read-only after start.
+    stop_after_upstream_s: 0.0

@@ -35,3 +35,5 @@ recorder:
     diag_error_reject_ratio: 0.5
     # log time of each message: 'receive' = the reception time (system clock, or /clock under use_sim_time), as rosbag2; 'header' = the header stamp (the drive's own time, for runs faster than real time); a message without one takes the latest log time (one of: receive, header). Read-only after start.
     log_time: receive
+    # at a stop (SIGINT / SIGTERM), go on taking input for at most this long, until no earlier stage publishes to this one any more: what they send while they finish still reaches it (a Ctrl-C stops every process at once); SIGTERM or Ctrl-C again ends it; 0 = stop at once [s] (range 0.0 .. 60.0). Read-only after start.
+    stop_after_upstream_s: 0.0

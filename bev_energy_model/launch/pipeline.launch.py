@@ -20,7 +20,9 @@ down as well (the recorder still finishes its bag), instead of leaving the playe
 
 Ctrl-C (SIGINT, once, twice or a burst) or SIGTERM to the process group: every node finishes
 cleanly and exits 0; the recorder finishes the bag (nodes/process.ShutdownSignals), and
-``ros2 launch`` exits 0 (nodes/launch_process.quiet_sigint_in_ros2_launch).
+``ros2 launch`` exits 0 (nodes/launch_process.quiet_sigint_in_ros2_launch).  The stages and the
+recorder take what the stages before them still send while they finish
+(``stop_after_upstream_s``), so the bag's last drive samples have their estimates too.
 
 Log time of the bag (``log_time``): ``header`` (the drive's own time) by default with
 ``max_speed:=true``, where the reception times would squeeze the drive into the seconds it took to
@@ -74,6 +76,11 @@ _MODEL_OUT = _outputs(
 _PACK_OUT = _outputs(('pack/battery_state', 2), ('pack/truth', 0))
 _EKF_OUT = _outputs(('soc_estimate', 1), ('range_estimate', 0), ('ekf/battery_state', 0))
 
+# Ctrl-C reaches every process at once: each stage and the recorder go on taking input until the
+# stages before them have finished (their last messages, sent while they finish, still arrive),
+# at most this long [s] - below launch's 5 s to its SIGTERM (which ends the wait too)
+STOP_AFTER_UPSTREAM_S = 4.0
+
 
 def generate_launch_description():
     # ros2 launch itself: SIGINT through launch's handler only, never a KeyboardInterrupt at a
@@ -104,6 +111,7 @@ def generate_launch_description():
                 'vehicle': vehicle,
                 'use_sim_time': use_sim_time,
                 'start_when_matched': matched(_MODEL_OUT),
+                'stop_after_upstream_s': STOP_AFTER_UPSTREAM_S,
             },
             # its own power drives the simulated pack: estimate the calibration, keep the
             # outputs open loop; the pack's samples are step means (as bev run)
@@ -120,6 +128,7 @@ def generate_launch_description():
                 'vehicle': vehicle,
                 'use_sim_time': use_sim_time,
                 'start_when_matched': matched(_PACK_OUT),
+                'stop_after_upstream_s': STOP_AFTER_UPSTREAM_S,
             },
         ],
     )
@@ -133,6 +142,7 @@ def generate_launch_description():
                 'vehicle': vehicle,
                 'use_sim_time': use_sim_time,
                 'start_when_matched': matched(_EKF_OUT),
+                'stop_after_upstream_s': STOP_AFTER_UPSTREAM_S,
             },
         ],
     )
@@ -150,6 +160,7 @@ def generate_launch_description():
                 # the chain's topics at once; every other topic (diagnostics, /clock) when found
                 'topics': ','.join(_registry.RECORDED),
                 'regex': '.*',
+                'stop_after_upstream_s': STOP_AFTER_UPSTREAM_S,
             },
         ],
     )

@@ -26,7 +26,14 @@ pytestmark = [
 ]
 
 NODES = ('energy_model', 'pack_sim', 'soc_ekf', 'recorder', 'cycle_player')
-PER_SAMPLE = ('/powertrain_state', '/pack/battery_state', '/soc_estimate')
+PER_SAMPLE = (
+    '/powertrain_state',
+    '/model/battery_state',
+    '/pack/truth',
+    '/pack/battery_state',
+    '/soc_estimate',
+    '/ekf/battery_state',
+)
 
 
 def _wait_until(pred, timeout):
@@ -104,6 +111,11 @@ def test_ctrl_c_of_ros2_launch_finishes_every_node_and_the_bag(ros_context, tmp_
         counts = {t: i.count for t, i in r.topics.items()}
     n = counts['/drive_sample']
     assert n > 0 and f'closed: {sum(counts.values())} messages' in log, (counts, log)
-    # real time: the stages trail the player by a sample or two when it is cut
+    # every stage and the recorder take what the stages before them send while they finish
+    # (stop_after_upstream_s): the last drive samples have their states, pack samples and
+    # estimates, and the range estimates the EKF releases at its end are recorded (before: a
+    # Ctrl-C 8 s in recorded 0 range estimates of 9 - the recorder had gone before the EKF
+    # released them - and the stages trailed the player by a sample or two)
     for t in PER_SAMPLE:
-        assert n - 3 <= counts[t] <= n, counts
+        assert counts[t] == n, counts
+    assert counts['/range_estimate'] == 1 + n // 10, counts

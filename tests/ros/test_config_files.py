@@ -113,6 +113,7 @@ def test_launch_file_names_only_what_exists():
     assert imports == {
         'ament_index_python.packages',
         'bev_energy_model.pipeline',  # registry.RECORDED: what the recorder records
+        'bev_energy_model.nodes.launch_process',  # SIGINT in the ros2 launch process itself
         'launch',
         'launch.actions',
         'launch.conditions',

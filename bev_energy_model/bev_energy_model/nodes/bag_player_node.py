@@ -217,6 +217,7 @@ class BagPlayerNode(ChainNode):
             p['flow_control_topic'],
             self._on_ack,
             data_qos(p['qos_depth']),
+            upstream=False,  # acknowledgements from the chain: feedback
         )
         # (sequence or None, publish time = header stamp [ns]) of each message in flight
         self._inflight: collections.deque = collections.deque()

@@ -394,19 +394,27 @@ class ChainNode(Node):
 
     def __init__(self, *args, **kwargs):
         self.source_checks: List[SourceCheck] = []
+        # the subscriptions to earlier stages' data (not feedback from later ones, not latched
+        # plans): what ``stop_after_upstream_s`` waits on at a stop (process.run_node)
+        self.upstream_subscriptions: list = []
         super().__init__(*args, **kwargs)
 
     def create_publisher(self, *args, **kwargs):
         kwargs.setdefault('publisher_class', CountedPublisher)
         return super().create_publisher(*args, **kwargs)
 
-    def subscribe(self, msg_type, topic: str, fn: Callable, qos, latched: bool = False):
+    def subscribe(
+        self, msg_type, topic: str, fn: Callable, qos, latched: bool = False, upstream: bool = True
+    ):
         """``create_subscription`` with ``fn`` guarded (:func:`guarded`) behind a
-        :class:`SourceCheck`."""
+        :class:`SourceCheck`.  ``upstream``: the data of an earlier stage (False: feedback from
+        a later one, e.g. the model's pack measurements, the player's acknowledgements)."""
         check = SourceCheck(self, guarded(self, self.counters, fn), latched)
         sub = self.create_subscription(msg_type, topic, check, qos)
         check.topic = sub.topic_name
         self.source_checks.append(check)
+        if upstream and not latched:
+            self.upstream_subscriptions.append(sub)
         return sub
 
 
@@ -481,6 +489,19 @@ def _check_topic_counts(value: str) -> Optional[str]:
     return None
 
 
+#: the stop of a stage after its upstream (process.run_node); in START_PARAMS and the recorder's
+UPSTREAM_PARAM = Param(
+    'stop_after_upstream_s',
+    0.0,
+    'at a stop (SIGINT / SIGTERM), go on taking input for at most this long, until no earlier '
+    'stage publishes to this one any more: what they send while they finish still reaches it '
+    '(a Ctrl-C stops every process at once); SIGTERM or Ctrl-C again ends it; 0 = stop at once',
+    's',
+    lo=0.0,
+    hi=60.0,
+    read_only=True,
+)
+
 #: appended to the PARAMS of the nodes between the player and the last stage (see run_node)
 START_PARAMS = [
     Param(
@@ -492,6 +513,7 @@ START_PARAMS = [
         validate=_check_topic_counts,
         read_only=True,
     ),
+    UPSTREAM_PARAM,
 ]
 
 

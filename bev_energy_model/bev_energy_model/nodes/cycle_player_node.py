@@ -228,6 +228,7 @@ class CyclePlayerNode(ChainNode):
             p['flow_control_topic'],
             self._on_ack,
             data_qos(p['qos_depth']),
+            upstream=False,  # acknowledgements from the chain: feedback
         )
         self._i = 0
         self._t0_stamp: Optional[float] = None

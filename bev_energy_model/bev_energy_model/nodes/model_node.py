@@ -227,7 +227,10 @@ class ModelNode(ChainNode):
         self._cal_pub = self._ol_pub = None
         if self.mode != 'off':
             self._cal_pub = self.create_publisher(ModelCalibration, 'model_calibration', qos)
-            self.subscribe(BatteryState, 'pack/battery_state', self._on_measurement, qos)
+            # feedback from the pack, a later stage: not waited for at a stop
+            self.subscribe(
+                BatteryState, 'pack/battery_state', self._on_measurement, qos, upstream=False
+            )
         if self.mode == 'apply':
             self._ol_pub = self.create_publisher(
                 BatteryState, 'model/open_loop/battery_state', qos

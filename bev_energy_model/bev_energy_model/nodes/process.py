@@ -280,6 +280,78 @@ def drain_subscriptions(node, budget_s: float = DRAIN_BUDGET_S, held=()) -> Tupl
     return taken, False
 
 
+def drain_while_upstream(node, signals: ShutdownSignals) -> int:
+    """At a stop, with ``stop_after_upstream_s`` > 0: go on processing input until no earlier
+    stage publishes to this node (no publisher matched on its ``upstream_subscriptions``), at
+    most that long, ended early by an insisting signal (:meth:`ShutdownSignals.insisting`).
+    Returns the messages processed meanwhile.
+
+    A Ctrl-C reaches every process of a launch at once: each stage drained what it had queued
+    and exited, while the stage before it was still publishing what it made of its own queue -
+    those messages reached nobody downstream (measured: a Ctrl-C 4 s into a launch recorded 1
+    pack sample and 0 SOC estimates for its drive samples).  An earlier stage that finishes
+    waits for its messages to be acknowledged (flush_publishers) before it leaves, so once its
+    publisher is gone everything it sent is queued here, and one more pass takes it."""
+    if not node.has_parameter('stop_after_upstream_s'):
+        return 0
+    budget = float(node.get_parameter('stop_after_upstream_s').value)
+    subs = list(getattr(node, 'upstream_subscriptions', ()) or ())
+    if budget <= 0 or not subs or not node.context.ok():
+        return 0
+
+    def publishing() -> List[str]:
+        out = []
+        for sub in subs:
+            try:
+                n = sub.get_publisher_count()
+            except Exception:  # noqa: BLE001 - destroyed meanwhile
+                continue
+            if n:
+                out.append(f'{sub.topic_name} ({n})')
+        return out
+
+    still = publishing()
+    if not still:
+        return 0
+    t0 = time.monotonic()
+    log_info(
+        node,
+        f'waiting up to {budget:g} s for the earlier stages to finish: {", ".join(still)} '
+        'still publishing (Ctrl-C again or SIGTERM: stop waiting)',
+    )
+    taken = 0
+    why = None
+    while True:
+        n, _ = drain_subscriptions(node, budget_s=max(0.0, t0 + budget - time.monotonic()))
+        taken += n
+        still = publishing()
+        if not still:
+            n, _ = drain_subscriptions(node)  # what came with their last acknowledgements
+            taken += n
+            break
+        insisted = signals.insisting()
+        if insisted is not None:
+            why = f'{signal_name(insisted)} received'
+            break
+        if time.monotonic() - t0 >= budget:
+            why = f'not within {budget:g} s'
+            break
+        time.sleep(0.005)
+    if why is None:
+        log_info(
+            node,
+            f'the earlier stages finished after {time.monotonic() - t0:.2f} s '
+            f'({taken} messages processed meanwhile)',
+        )
+    else:
+        log_warn(
+            node,
+            f'{why}: stopping with {", ".join(still)} still publishing '
+            f'({taken} messages processed meanwhile; what they send from now on is not)',
+        )
+    return taken
+
+
 #: how long a node process waits at its end for its subscribers' acknowledgements [s]
 FLUSH_BUDGET_S = 10.0
 
@@ -542,6 +614,7 @@ def run_node(node_factory: Callable[[List[str]], Any], args: Optional[List[str]]
                     )
                 elif taken:
                     log_info(node, f'processed the {taken} messages still queued', None)
+                drain_while_upstream(node, signals)
                 # what waits for input that will not come now (the EKF's last range updates
                 # waiting for a model calibration, the arrival estimates for a later drive
                 # sample) is made with what has arrived - before the acknowledgement wait, so a

@@ -57,6 +57,7 @@ from bev_energy_model.bag import schema
 from bev_energy_model.bag.cdr import header_stamp_ns, sequence_after_header
 from bev_energy_model.bag.writer import LOG_TIME_KEY, BagWriteError, BagWriter
 from bev_energy_model.nodes.common import (
+    UPSTREAM_PARAM,
     Counters,
     Param,
     ParamSet,
@@ -137,6 +138,9 @@ PARAMS += [
         choices=('receive', 'header'),
         read_only=True,
     ),
+    # the topics named in 'topics' are the upstream: at a stop, what the chain publishes while
+    # it finishes is still recorded
+    UPSTREAM_PARAM,
 ]
 
 
@@ -164,6 +168,12 @@ def default_bag_name() -> str:
 class RecorderNode(Node):
     """The recorder; usable in-process: ``RecorderNode('recorder', parameter_overrides=[...])``,
     add it to an executor, ``close()`` at the end, ``stats()`` for counts and drops."""
+
+    @property
+    def upstream_subscriptions(self) -> list:
+        """The subscriptions of the topics named in ``topics`` (process.run_node waits on them
+        at a stop, ``stop_after_upstream_s``); not those found by ``regex``."""
+        return [r.sub for t, r in self._recs.items() if t in self._explicit and r.sub]
 
     def __init__(self, name: str = 'recorder', **kwargs):
         super().__init__(name, **kwargs)

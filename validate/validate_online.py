@@ -2,7 +2,7 @@
 """The online calibration as the nodes run it (core.calibration.OnlineCalibration: model_node ->
 model_calibration -> ekf_node's range) on the real BMW i3 trips.
 
-    PYTHONPATH=bev_energy_model python validate/validate_online.py [--part range|current|all]
+    PYTHONPATH=bev_energy_model python validate/validate_online.py [--part range|start|current|all]
 
 range:   the range estimator's consumption at 20/40/60 % of each trip against what the pack
          really did over the rest of the trip (measured integral of V*I from the checkpoint to
@@ -17,6 +17,11 @@ range:   the range estimator's consumption at 20/40/60 % of each trip against wh
          alone (history, calibrated model).  Also the fit trips' spread of c_rest / c_model - 1,
          which is RangeConfig.model_rel_std (the model side's error as a forecast of the road
          ahead).
+start:   the range in the first 300 s of each trip, before and while the first calibration
+         takes over: the preset's reference consumption with the preset's aux power, or with the
+         drive's measured mean aux power (RangeConfig.measured_aux, what the EKF node does with
+         DriveSample.aux_power_w), against the rest of the trip; and the largest step of the
+         range between two updates.
 reference: which reference the calibrated model should predict for the range: the consumption of
          the rest of each trip (as for range, at 5/10/20/40/60 % of it) against the calibrated
          model on UDDS with the aux draw of late (EMA 300 s) at the cycle's pace, at this drive's
@@ -281,6 +286,122 @@ def part_range(data: Path) -> None:
     print()
 
 
+START_S = (10.0, 30.0, 60.0, 120.0, 300.0)  # part start: the checkpoints [s from the start]
+
+
+def start_rows(veh, tr, run):
+    """The range's consumption at START_S after the start of a trip, with the preset's aux power
+    or the drive's measured mean aux power (RangeConfig.measured_aux) before the first
+    calibration, against the rest of the trip; and the largest step between two range updates
+    in the first 300 s (where the first calibration takes over)."""
+    t, d = tr.time_s, tr.distance_m
+    p = tr.battery_power_w
+    seg = np.nan_to_num(0.5 * (p[1:] + p[:-1])) * np.diff(t) / 3600.0
+    e = np.concatenate([[0.0], np.cumsum(seg)])
+    aux = np.nan_to_num(tr.aux_power_w)
+    aux_j = np.concatenate([[0.0], np.cumsum(0.5 * (aux[1:] + aux[:-1]) * np.diff(t))])
+    ekf = run['ekf']
+    ends = np.array([w.time_s for w in run['wins']])
+    variants = {'preset aux': False, 'measured aux': True}
+    est = {k: RangeEstimator(veh, RangeConfig(measured_aux=m)) for k, m in variants.items()}
+    want = {int(np.searchsorted(t, t[0] + s_)): s_ for s_ in START_S}
+    out = {s_: {} for s_ in START_S}
+    prev = {}
+    step = dict.fromkeys(variants, 0.0)
+    for k in range(len(tr)):
+        if t[k] - t[0] > START_S[-1] + 1.0:
+            break
+        if k % RANGE_EVERY and k not in want:
+            continue
+        j = np.searchsorted(ends, t[k] - DELAY_S, side='right') - 1
+        w = run['wins'][j] if j >= 0 else None
+        model = (
+            (w.consumption_wh_per_km, w.consumption_std_wh_per_km, w.reference_cycle)
+            if w
+            else None
+        )
+        dt = t[k] - t[0]
+        mean_aux = float(aux_j[k] / dt) if dt > 0 else float(aux[0])
+        for name in variants:
+            o = est[name].update(
+                float(t[k]),
+                float(d[k]),
+                float(e[k]),
+                float(ekf['soc'][k]),
+                float(ekf['soc_variance'][k]),
+                model=model,
+                aux_power_w=mean_aux,
+            )
+            c = o.consumption_wh_per_km
+            if name in prev and prev[name] > 0:
+                step[name] = max(step[name], abs(c / prev[name] - 1.0))
+            prev[name] = c
+            if k in want:
+                rest = (e[-1] - e[k]) / ((d[-1] - d[k]) / 1000.0)
+                out[want[k]][name] = 100.0 * (rest / c - 1.0)
+    return out, step
+
+
+def part_start(data: Path) -> None:
+    print(
+        "== range at the start of the real trips: before the first calibration, the preset's "
+        "reference with the preset's or the drive's measured aux power   "
+        f'[{CMD.format("start")}]'
+    )
+    print(
+        '   range error implied = c_rest / c_estimate - 1 [%] at 10/30/60/120/300 s; step = the '
+        'largest change of the range between two updates in the first 300 s [%]'
+    )
+    t0 = time.perf_counter()
+    veh = vf.vehicle()
+    trips = vf.model_trips(data)
+    names = ('preset aux', 'measured aux')
+    errs = {g: {n: {s_: [] for s_ in START_S} for n in names} for g in ('fit', 'held')}
+    steps = {g: {n: [] for n in names} for g in ('fit', 'held')}
+    print(
+        f'{"trip":<8} {"set":<4} {"aux W":>6}  '
+        + '  '.join(f'{int(s_):>4}s pre/meas' for s_ in START_S)
+        + '  step pre/meas'
+    )
+    for name, tr in trips.items():
+        if tr.distance_m[-1] < vf.MIN_KM * 1000 or name in vf.EXCLUDED:
+            continue
+        g = vf.group(name)
+        rows, step = start_rows(veh, tr, run_trip(veh, tr))
+        for n in names:
+            steps[g][n].append(100.0 * step[n])
+            for s_ in START_S:
+                errs[g][n][s_].append(rows[s_][n])
+        i5 = int(np.searchsorted(tr.time_s, tr.time_s[0] + 300.0))
+        aux5 = float(np.mean(np.nan_to_num(tr.aux_power_w[:i5])))
+        print(
+            f'{name:<8} {g:<4} {aux5:6.0f}  '
+            + '  '.join(
+                f'{rows[s_]["preset aux"]:+6.0f}/{rows[s_]["measured aux"]:+5.0f}'
+                for s_ in START_S
+            )
+            + f'  {100 * step["preset aux"]:5.0f}/{100 * step["measured aux"]:4.0f}'
+        )
+    for g in ('fit', 'held'):
+        print(
+            f'  {g:<4} |range error| median (worst) preset -> measured aux: '
+            + ';  '.join(
+                f'{int(s_)} s {np.median(np.abs(errs[g]["preset aux"][s_])):.0f}'
+                f' ({np.max(np.abs(errs[g]["preset aux"][s_])):.0f})'
+                f' -> {np.median(np.abs(errs[g]["measured aux"][s_])):.0f}'
+                f' ({np.max(np.abs(errs[g]["measured aux"][s_])):.0f}) %'
+                for s_ in START_S
+            )
+        )
+        print(
+            f'  {g:<4} largest step in the first 300 s, median (worst) preset -> measured aux: '
+            f'{np.median(steps[g]["preset aux"]):.0f} ({np.max(steps[g]["preset aux"]):.0f}) -> '
+            f'{np.median(steps[g]["measured aux"]):.0f} ({np.max(steps[g]["measured aux"]):.0f}) %'
+        )
+    print(f'  ({time.perf_counter() - t0:.1f} s)')
+    print()
+
+
 def part_reference(data: Path) -> None:
     print(f"== which reference for the range's model side   [{CMD.format('reference')}]")
     veh = vf.vehicle()
@@ -385,7 +506,9 @@ def part_current(data: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--part', default='all', choices=('range', 'reference', 'current', 'all'))
+    ap.add_argument(
+        '--part', default='all', choices=('range', 'start', 'reference', 'current', 'all')
+    )
     ap.add_argument('--data', type=Path, default=vf.DEFAULT_DATA)
     args = ap.parse_args(argv)
     if not (args.data / 'Overview.csv').is_file():
@@ -393,6 +516,8 @@ def main(argv=None) -> int:
         return 2
     if args.part in ('range', 'all'):
         part_range(args.data)
+    if args.part in ('start', 'all'):
+        part_start(args.data)
     if args.part in ('reference', 'all'):
         part_reference(args.data)
     if args.part in ('current', 'all'):

@@ -315,3 +315,39 @@ def test_variance_density_memo_gives_what_computing_it_each_update_gives(forgett
         assert memo.update(*args) == plain.update(*args)
         changes = max(changes, memo.change_count)
     assert changes >= 1 or forgetting_m == 0
+
+
+def test_before_a_calibration_the_measured_aux_power_replaces_the_presets():
+    """No calibrated model yet (the first ~30 s of a drive): the preset's reference consumption
+    with the drive's measured aux power in place of the preset's, over the reference cycle's
+    time per km - a heated car's range no longer starts 60 % too long and then drops when the
+    first calibration arrives (validate_online.py --part start).  Exactly what the aux load
+    adds to the terminal energy of the simulated cycle; ignored once a model is given, or with
+    measured_aux off."""
+    from bev_energy_model.core.range_energy import reference_pace_s_per_km
+
+    cfg = RangeConfig(min_soc=0.05)
+    c_ref, _ = reference_consumption(VEH, 'udds')
+    s_per_km = reference_pace_s_per_km('udds')
+    assert s_per_km == pytest.approx(114.2, abs=0.1)  # UDDS: 1,369 s over 11.99 km
+    o = RangeEstimator(VEH, cfg).update(0.0, 0.0, 0.0, 0.8, 1e-4, aux_power_w=3000.0)
+    want = c_ref + (3000.0 - VEH.aux_power_w) * s_per_km / 3600.0
+    assert o.consumption_wh_per_km == pytest.approx(want)
+    assert o.model_consumption_std_wh_per_km == pytest.approx(0.15 * want)
+    # the same by simulation: the cycle with the preset's aux power set to 3 kW
+    from dataclasses import replace
+
+    c_sim, _ = reference_consumption(replace(VEH, aux_power_w=3000.0), 'udds')
+    assert want == pytest.approx(c_sim, rel=0.01)  # (the aux current's own I^2 R losses aside)
+    off = RangeEstimator(VEH, RangeConfig(min_soc=0.05, measured_aux=False))
+    assert off.update(0.0, 0.0, 0.0, 0.8, 1e-4, aux_power_w=3000.0).consumption_wh_per_km == (
+        pytest.approx(c_ref)
+    )
+    model = (140.0, 5.0, 'udds')
+    est = RangeEstimator(VEH, cfg)
+    assert est.update(
+        0.0, 0.0, 0.0, 0.8, 1e-4, model=model, aux_power_w=3000.0
+    ).consumption_wh_per_km == (pytest.approx(140.0))
+    for bad in (math.nan, -5.0, None):
+        o = RangeEstimator(VEH, cfg).update(0.0, 0.0, 0.0, 0.8, 1e-4, aux_power_w=bad)
+        assert o.consumption_wh_per_km == pytest.approx(c_ref)

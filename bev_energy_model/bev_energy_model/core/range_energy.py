@@ -81,6 +81,18 @@ def reference_consumption(
     return e_term / 3600.0 / km, (e_term / e_int if e_int > 0 else 1.0)
 
 
+@lru_cache(maxsize=8)
+def reference_pace_s_per_km(cycle: str = 'udds') -> float:
+    """Time per km of the shipped ``cycle`` [s/km] (UDDS: 1,369 s over 11.99 km, 114 s/km)."""
+    from .cycles import load_cycle
+
+    c = load_cycle(cycle)
+    t = np.asarray(c.time_s, dtype=float)
+    v = np.asarray(c.speed_mps, dtype=float)
+    km = float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t))) / 1000.0
+    return float(t[-1] - t[0]) / km
+
+
 class _LossIntegral:
     """H(s) = integral_0^s R(u) / OCV(u) du on a fine grid (trapezoids, linear in between), for
     R = R0_discharge(SOC) table and for a constant R1 separately [1/A]."""

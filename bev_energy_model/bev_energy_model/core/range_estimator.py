@@ -61,7 +61,13 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 
-from .range_energy import _LossIntegral, _OcvIntegral, reference_consumption, usable_energy_wh
+from .range_energy import (
+    _LossIntegral,
+    _OcvIntegral,
+    reference_consumption,
+    reference_pace_s_per_km,
+    usable_energy_wh,
+)
 from .tables import Table1D
 from .vehicle import VehicleParams
 
@@ -133,6 +139,9 @@ class RangeConfig:
     history_length_m: float = 15000.0  # L: a history this long is half as unrepresentative
     #                                        (ASSUMED: the trips are too short to measure it)
     decorrelation_km: float = 5.0  # see n_eff in the module doc [km]
+    measured_aux: bool = True  # before the first calibrated model: the preset's reference
+    #                                        consumption with the drive's measured aux power
+    #                                        (update(..., aux_power_w=)) in place of the preset's
     min_rel_spread: float = 0.02  # floor of sigma_c / c [1]
     confidence: float = 0.9  # coverage the bounds aim at [1]
     min_consumption_wh_per_km: float = (
@@ -253,6 +262,7 @@ class RangeEstimator:
         self._ocv = Table1D(vehicle.ocv_soc, vehicle.ocv_v)
         self._h = _LossIntegral(vehicle)
         self.c_ref, ratio = reference_consumption(vehicle, config.reference_cycle)
+        self._ref_s_per_km = reference_pace_s_per_km(config.reference_cycle)
         self.eta = (
             ratio if config.discharge_efficiency is None else float(config.discharge_efficiency)
         )
@@ -541,14 +551,26 @@ class RangeEstimator:
         q = wq * q0 + (1.0 - wq) * qh
         return q, var0 * var_h / (var0 + var_h)
 
-    def _model(self, model) -> Tuple[float, float, str]:
+    def _model(self, model, aux_power_w=None) -> Tuple[float, float, str]:
         """(consumption [Wh/km], its variance, cycle) of the model side of the blend."""
         cfg = self.cfg
         if model is not None:
             c, sd, cycle = model
             if math.isfinite(c) and c > 0.0 and math.isfinite(sd) and sd >= 0.0:
                 return c, sd * sd + (cfg.model_rel_std * c) ** 2, str(cycle or cfg.reference_cycle)
-        return self.c_ref, (cfg.ref_rel_std * self.c_ref) ** 2, cfg.reference_cycle
+        c = self.c_ref
+        if (
+            cfg.measured_aux
+            and aux_power_w is not None
+            and math.isfinite(aux_power_w)
+            and aux_power_w >= 0.0
+        ):
+            # the aux load is a constant power at the battery: over the reference cycle it adds
+            # its energy per km of the cycle's pace (the calibration's pace prior does the same)
+            c = self.c_ref + (aux_power_w - self.vehicle.aux_power_w) * self._ref_s_per_km / 3600.0
+            if not c > 0.0:
+                c = self.c_ref
+        return c, (cfg.ref_rel_std * c) ** 2, cfg.reference_cycle
 
     def update(
         self,
@@ -561,14 +583,17 @@ class RangeEstimator:
         capacity_var_ah2: float = 0.0,
         r0_scale: Optional[float] = None,
         model: Optional[Tuple[float, float, str]] = None,
+        aux_power_w: Optional[float] = None,
     ) -> RangeOutput:
         """``r0_scale``: the EKF's R0 table scale (SocEstimate.r0_ohm / table value) for the loss
         model; None = 1.  ``model``: the calibrated model's consumption on its reference drive
         ``(Wh/km, 1 sigma Wh/km, cycle name)`` (bev_msgs/ModelCalibration's
         ``consumption_*``; core.calibration.ReferenceConsumption) instead of the preset's on
-        ``reference_cycle``; None = the preset's."""
+        ``reference_cycle``; None = the preset's, with ``aux_power_w`` (the drive's mean
+        measured auxiliary power so far [W], None = not measured) in place of the preset's aux
+        power over the reference cycle's time per km (``measured_aux``)."""
         cfg = self.cfg
-        c_mod, var_mod, cycle = self._model(model)
+        c_mod, var_mod, cycle = self._model(model, aux_power_w)
         vals = (time_s, distance_m, battery_energy_wh, soc, soc_var)
         if (
             not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals)

@@ -455,7 +455,11 @@ class EkfNode(ChainNode):
 
     # -- inputs (messages -> the stage) --------------------------------------------------------
     def _on_drive(self, msg: DriveSample):
-        self.stage.drive(stamp_to_s(msg.header.stamp), msg.speed_mps)
+        self.stage.drive(
+            stamp_to_s(msg.header.stamp),
+            msg.speed_mps,
+            msg.aux_power_w if msg.has_aux_power else None,
+        )
 
     def _on_calibration(self, msg: ModelCalibration):
         """The calibrated model's consumption on its reference drive, in stamp order."""

@@ -118,6 +118,13 @@ class EkfStage:
         self._drive_v = 0.0
         self._hist_t: deque = deque(maxlen=4096)  # (stamp, distance) of recent drive samples
         self._hist_d: deque = deque(maxlen=4096)
+        # measured aux power of the drive samples: integral [J] and time [s] with it, per sample
+        # cumulative (the range's preset side before the first calibration: the mean so far)
+        self._hist_aux: deque = deque(maxlen=4096)
+        self._aux_j = 0.0
+        self._aux_s = 0.0
+        self._drive_aux: Optional[float] = None
+        self._aux_first: Optional[float] = None
         self._pending: deque = deque()  # range updates waiting for the distance at their stamp
         self._cals: deque = deque()  # (stamp, (Wh/km, std, cycle) or None) of model_calibration
         self._cal_last_t = -math.inf  # stamp of the latest calibration received
@@ -137,10 +144,14 @@ class EkfStage:
         return self._t
 
     # -- inputs --------------------------------------------------------------------------------
-    def drive(self, t: float, v: float) -> None:
-        """A drive sample (stamp, speed): the distance for the range."""
+    def drive(self, t: float, v: float, aux_power_w: Optional[float] = None) -> None:
+        """A drive sample (stamp, speed, measured aux power [W] or None): the distance for the
+        range, and the drive's mean aux power for its preset side before the first
+        calibration."""
         if not (math.isfinite(t) and math.isfinite(v) and 0 <= v <= self.values['max_speed_mps']):
             return self.reject('drive_sample_invalid', f'drive sample ignored: speed {v!r} m/s')
+        if aux_power_w is not None and not (math.isfinite(aux_power_w) and aux_power_w >= 0.0):
+            aux_power_w = None  # the model node rejects it; here it only goes unused
         if self._drive_t is not None:
             dt = t - self._drive_t
             if dt <= 0:
@@ -153,9 +164,15 @@ class EkfStage:
             if dt > self.values['max_gap_s']:  # a gap that adds no distance
                 return self._restart_distance(t, v)
             self.distance_m += 0.5 * (v + self._drive_v) * dt
-        self._drive_t, self._drive_v = t, v
+            if aux_power_w is not None and self._drive_aux is not None:
+                self._aux_j += 0.5 * (aux_power_w + self._drive_aux) * dt
+                self._aux_s += dt
+        if aux_power_w is not None and self._aux_first is None:
+            self._aux_first = float(aux_power_w)
+        self._drive_t, self._drive_v, self._drive_aux = t, v, aux_power_w
         self._hist_t.append(t)
         self._hist_d.append(self.distance_m)
+        self._hist_aux.append((self._aux_j, self._aux_s))
         self._flush_ranges()
 
     def _restart_distance(self, t: float, v: float) -> None:
@@ -164,10 +181,13 @@ class EkfStage:
         self.distance_restarts += 1
         self._drive_t = t
         self._drive_v = v
+        self._drive_aux = None  # no aux integral across the jump
         self._hist_t.clear()
         self._hist_d.clear()
+        self._hist_aux.clear()
         self._hist_t.append(t)
         self._hist_d.append(self.distance_m)
+        self._hist_aux.append((self._aux_j, self._aux_s))
 
     def _distance_at(self, t: float) -> Optional[float]:
         """Distance at stamp t, interpolated between the drive samples around it; None while
@@ -186,6 +206,17 @@ class EkfStage:
         t0, t1 = ts[i - 1], ts[i]
         d0, d1 = self._hist_d[i - 1], self._hist_d[i]
         return d0 + (d1 - d0) * (t - t0) / (t1 - t0) if t1 > t0 else d1
+
+    def _aux_mean_at(self, t: float) -> Optional[float]:
+        """The drive's mean measured aux power [W] up to the last drive sample at or before
+        stamp t (None: none measured); the first measured value until time has passed."""
+        if self._aux_first is None:
+            return None
+        i = bisect.bisect_right(self._hist_t, t) - 1
+        if i < 0:
+            return self._aux_first
+        j, sec = self._hist_aux[i]
+        return j / sec if sec > 0.0 else self._aux_first
 
     def calibration(self, t: float, c: float, sd: float, cycle: str) -> None:
         """The calibrated model's consumption on its reference drive, in stamp order."""
@@ -259,6 +290,7 @@ class EkfStage:
                 capacity_var_ah2=out.capacity_variance_ah2 if cap else 0.0,
                 r0_scale=out.r0_scale,
                 model=model,
+                aux_power_w=self._aux_mean_at(t),
             )
             self.ranges_published += 1
             self.on_range(tag, r)

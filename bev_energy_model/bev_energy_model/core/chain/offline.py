@@ -203,7 +203,7 @@ def run_chain(
                 if out.windows:
                     windows(out.windows)
             if ekf is not None:
-                ekf_drive(t, sp[i - 1])
+                ekf_drive(t, sp[i - 1], None if a != a else a)
         else:
             t = mt[j]
             if cal_on:

@@ -301,7 +301,6 @@ def start_rows(veh, tr, run):
     aux = np.nan_to_num(tr.aux_power_w)
     aux_j = np.concatenate([[0.0], np.cumsum(0.5 * (aux[1:] + aux[:-1]) * np.diff(t))])
     ekf = run['ekf']
-    ends = np.array([w.time_s for w in run['wins']])
     variants = {'preset aux': False, 'measured aux': True}
     est = {k: RangeEstimator(veh, RangeConfig(measured_aux=m)) for k, m in variants.items()}
     want = {int(np.searchsorted(t, t[0] + s_)): s_ for s_ in START_S}
@@ -313,13 +312,7 @@ def start_rows(veh, tr, run):
             break
         if k % RANGE_EVERY and k not in want:
             continue
-        j = np.searchsorted(ends, t[k] - DELAY_S, side='right') - 1
-        w = run['wins'][j] if j >= 0 else None
-        model = (
-            (w.consumption_wh_per_km, w.consumption_std_wh_per_km, w.reference_cycle)
-            if w
-            else None
-        )
+        model = _model_at(run['wins'], t[k])
         dt = t[k] - t[0]
         mean_aux = float(aux_j[k] / dt) if dt > 0 else float(aux[0])
         for name in variants:

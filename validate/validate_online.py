@@ -158,12 +158,17 @@ def _model_at(wins, t):
     return (w.consumption_wh_per_km, w.consumption_std_wh_per_km, w.reference_cycle)
 
 
+def _measured_energy_wh(tr):
+    """Cumulative measured battery energy [Wh] (trapezoids of V*I) at each sample of a trip."""
+    p = tr.battery_power_w
+    seg = np.nan_to_num(0.5 * (p[1:] + p[:-1])) * np.diff(tr.time_s) / 3600.0
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
 def range_rows(veh, tr, run):
     """Consumption estimates at the checkpoints for each estimator variant."""
     t, d = tr.time_s, tr.distance_m
-    p = tr.battery_power_w
-    seg = np.nan_to_num(0.5 * (p[1:] + p[:-1])) * np.diff(t) / 3600.0
-    e = np.concatenate([[0.0], np.cumsum(seg)])
+    e = _measured_energy_wh(tr)
     ekf = run['ekf']
     ends = np.array([w.time_s for w in run['wins']])
     variants = {
@@ -295,9 +300,7 @@ def start_rows(veh, tr, run):
     calibration, against the rest of the trip; and the largest step between two range updates
     in the first 300 s (where the first calibration takes over)."""
     t, d = tr.time_s, tr.distance_m
-    p = tr.battery_power_w
-    seg = np.nan_to_num(0.5 * (p[1:] + p[:-1])) * np.diff(t) / 3600.0
-    e = np.concatenate([[0.0], np.cumsum(seg)])
+    e = _measured_energy_wh(tr)
     aux = np.nan_to_num(tr.aux_power_w)
     aux_j = np.concatenate([[0.0], np.cumsum(0.5 * (aux[1:] + aux[:-1]) * np.diff(t))])
     ekf = run['ekf']
